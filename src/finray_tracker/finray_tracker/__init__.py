@@ -1,0 +1,1 @@
+"""Camera marker tracker: coloured-dot and ArUco detection, homography to the finger plane, link angles, offline video tool and a virtual camera."""
