@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("finray_model", "finray_driver", "finray_tracker"):
+for pkg in ("finray_model", "finray_driver", "finray_tracker", "finray_bringup"):
     path = str(ROOT / "src" / pkg)
     if path not in sys.path:
         sys.path.insert(0, path)
@@ -56,7 +56,7 @@ def pytest_collection_modifyitems(config, items):
 def ros_env() -> dict[str, str]:
     """Environment for child processes: same domain, loopback only, source trees on PYTHONPATH."""
     env = dict(os.environ)
-    src = [str(ROOT / "src" / p) for p in ("finray_model", "finray_driver", "finray_tracker")]
+    src = [str(ROOT / "src" / p) for p in ("finray_model", "finray_driver", "finray_tracker", "finray_bringup")]
     env["PYTHONPATH"] = os.pathsep.join(src + [env.get("PYTHONPATH", "")])
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -24,7 +24,6 @@ setup(
             'finray-frem = finray_model.frem.cli:main',
             'model_node = finray_model.model_node:main',
             'finray-replay = finray_model.replay.cli:main',
-            'finray-bringup = finray_model.bringup:main',
         ],
     },
 )

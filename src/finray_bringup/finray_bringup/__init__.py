@@ -1,0 +1,1 @@
+"""Bring-up of the finray suite: process supervisor, simulated world, demo."""
