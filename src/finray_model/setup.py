@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/scenes", glob("config/scenes/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -24,6 +25,7 @@ setup(
             'finray-frem = finray_model.frem.cli:main',
             'model_node = finray_model.model_node:main',
             'finray-replay = finray_model.replay.cli:main',
+            'finray-record = finray_model.recorder:main',
         ],
     },
 )

@@ -1,0 +1,16 @@
+# The paper's load-cell test (section II.B, Tables IV and VI): a torque of 0.4944 N m at the finger
+# base presses link 5 against a uniaxial load cell (the paper measured 5.5952 N).
+# Here the load cell's face is a plane touching the straight finger (no preload) at the middle of
+# link 5 (x = 48 mm), on the +y side the positive motor torque closes towards; it pushes back
+# along -y (fixed direction, Fig. 6).  Solving it with only the motor torque known gives the
+# configuration AND the contact force: the sensorless estimate a force controller needs.
+name: load_cell_test
+description: Tables IV/VI load-cell test, contact on link 5, torque 0.4944 N m
+chain:
+  preset: paper                       # Table III: 13, 10 x 6, 29 mm
+  stiffness: {law: parabolic, k1: 0.897}   # eq. 19, Table V
+  damping: {law: parabolic, c1: 0.090}
+motor_torque: 0.4944
+contacts:
+  - {type: plane, link: 5, offset: 0.005, point: [0.048, 0.0], normal: [0.0, -1.0]}
+solver: {rtol: 1.0e-10, atol: 1.0e-12, gap_tol: 1.0e-12, max_iter: 100}

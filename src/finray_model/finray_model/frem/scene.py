@@ -1,0 +1,290 @@
+"""YAML scenes: chain + loads + contacts + solver options (also read by the live model node).
+
+Schema (SI units; links/joints 1-based; every key optional unless marked)::
+
+    name: load_cell_test             # used in ModelEstimate.scene
+    description: free text
+    chain:                           # one of: preset / lengths / calibration / rod
+      preset: paper                  # Table III lengths (13, 10 x 6, 29 mm)
+      lengths: [0.013, 0.010, ...]   # or explicit link lengths [m]
+      base_offset: 0.0               # a_0 [m]
+      stiffness: {law: parabolic, k1: 0.897}    # eq. 19, or a list k_1..k_N [N m/rad]
+      damping: {law: parabolic, c1: 0.090}      # eq. 19, or a list c_1..c_N [N m s/rad]
+      calibration: calib.yaml        # a file written by `finray-frem identify --output`
+                                     # (its chain: section; path relative to the scene file)
+      rod: {length: 0.102, ei: 0.0114}          # or a continuum rod, discretised with
+      layout: paper                  #   layout "paper" or "hencky" (frem.layouts) into
+      num_elements: 8                #   num_elements elements
+    motor_torque: 0.4944             # [N m], joint 1 (the live node overrides it per sample)
+    loads:
+      - {type: fixed_force, link: 5, offset: 0.005, force: [0.0, -5.6]}
+      - {type: follower_force, s: 0.048, magnitude: -3.0}   # s: arc length instead of link/offset
+      - {type: joint_torque, joint: 3, torque: 0.01}
+    contacts:
+      - {type: plane, link: 5, offset: 0.005, point: [0.048, 0.0], normal: [0.0, -1.0]}
+      - {type: point, point: [0.05, 0.002], side: 1}
+      - {type: sphere, center: [0.077, 0.032], radius: 0.030, side: 1}
+    solver: {rtol: 1e-10, atol: 1e-12, gap_tol: 1e-12, max_iter: 100, max_step: 0.5,
+             continuation: auto, branch: follow}
+    reference: {...}                 # optional continuum reference (frem.elastica) for this scene
+
+Errors are :class:`~finray_model.frem.loads.FremError` naming the file and the offending key.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from .chain import PAPER_LENGTHS, Chain, ChainError, parabolic_law
+from .loads import (Contact, FixedForce, FollowerForce, FremError, JointTorque, Load, MotorTorque,
+                    PlaneContact, PointContact, SphereContact)
+from .statics import EquilibriumResult, StaticProblem
+
+__all__ = ["Scene", "load_scene", "scene_from_mapping", "chain_from_mapping", "write_calibration",
+           "SCENE_DIR", "locate_arclength"]
+
+
+
+def _scene_dir() -> Path:
+    """The example scenes: the source tree's config/scenes, else the installed share directory."""
+    src = Path(__file__).resolve().parents[2] / "config" / "scenes"
+    if src.is_dir():
+        return src
+    try:  # installed (colcon): share/finray_model/config/scenes
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("finray_model")) / "config" / "scenes"
+    except Exception:  # noqa: BLE001 - no ament index: keep the source path for the error message
+        return src
+
+
+#: Example scenes shipped with the package.
+SCENE_DIR = _scene_dir()
+
+_SOLVER_KEYS = {"rtol", "atol", "gap_tol", "max_iter", "max_step", "max_active_set_changes"}
+_SOLVE_KEYS = {"continuation", "branch", "initial_steps", "min_step"}
+
+
+@dataclass
+class Scene:
+    """A scene: the chain, its loads and contacts, the motor torque and solver options."""
+
+    name: str
+    chain: Chain
+    loads: list[Load] = field(default_factory=list)
+    contacts: list[Contact] = field(default_factory=list)
+    motor_torque: float = 0.0
+    solver: dict[str, Any] = field(default_factory=dict)
+    solve_options: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+    reference: Mapping | None = None
+    source: Path | None = None
+
+    def problem(self) -> StaticProblem:
+        """The packed static problem (build once, solve many times)."""
+        return StaticProblem(self.chain, [MotorTorque(self.motor_torque), *self.loads, *self.contacts],
+                             **self.solver)
+
+    def solve(self, motor_torque: float | None = None, **kwargs) -> EquilibriumResult:
+        """Solve the scene (``kwargs`` override the scene's solve options)."""
+        opts = {**self.solve_options, **kwargs}
+        return self.problem().solve(motor_torque, **opts)
+
+
+def _where(ctx: str) -> str:
+    return f" ({ctx})" if ctx else ""
+
+
+def _num(d: Mapping, key: str, ctx: str, default=None) -> float:
+    if key not in d:
+        if default is None:
+            raise FremError(f"missing key '{key}'{_where(ctx)}")
+        return default
+    try:
+        v = float(d[key])
+    except (TypeError, ValueError):
+        raise FremError(f"'{key}' must be a number, got {d[key]!r}{_where(ctx)}") from None
+    return v
+
+
+def _law(spec, n: int, name: str, first: str, ctx: str) -> np.ndarray:
+    if spec is None:
+        return np.zeros(n)
+    if isinstance(spec, Mapping):
+        law = spec.get("law", "parabolic")
+        if law == "parabolic":
+            return parabolic_law(_num(spec, first, f"{ctx}.{name}"), n)
+        if law == "uniform":
+            return np.full(n, _num(spec, "value", f"{ctx}.{name}"))
+        raise FremError(f"{name}.law must be 'parabolic' or 'uniform', got {law!r}{_where(ctx)}")
+    if np.isscalar(spec):
+        return np.full(n, float(spec))
+    arr = np.asarray(spec, dtype=float).reshape(-1)
+    if arr.size != n:
+        raise FremError(f"{name} has {arr.size} entries, the chain {n} joints{_where(ctx)}")
+    return arr
+
+
+def chain_from_mapping(spec: Mapping, base_dir: Path | None = None, ctx: str = "chain") -> Chain:
+    """A :class:`Chain` from a scene's ``chain`` section (see the module docstring)."""
+    if spec is None:
+        spec = {"preset": "paper"}
+    if not isinstance(spec, Mapping):
+        raise FremError(f"chain must be a mapping{_where(ctx)}")
+    try:
+        if "calibration" in spec:
+            path = Path(spec["calibration"])
+            if base_dir is not None and not path.is_absolute():
+                path = base_dir / path
+            data = _read_yaml(path)
+            if "chain" not in data:
+                raise FremError(f"calibration file {path} has no 'chain' section")
+            return chain_from_mapping(data["chain"], path.parent, f"{path}: chain")
+        if "rod" in spec:
+            return _discretised(spec, ctx).chain
+        if "lengths" in spec:
+            lengths = np.asarray(spec["lengths"], dtype=float).reshape(-1)
+        elif spec.get("preset", "paper") == "paper":
+            lengths = PAPER_LENGTHS
+        else:
+            raise FremError(f"unknown chain preset {spec.get('preset')!r} (known: paper){_where(ctx)}")
+        n = lengths.size
+        k = _law(spec.get("stiffness", {"law": "parabolic", "k1": 0.897}), n, "stiffness", "k1", ctx)
+        c = _law(spec.get("damping"), n, "damping", "c1", ctx)
+        return Chain(lengths, k, c, base_offset=_num(spec, "base_offset", ctx, 0.0))
+    except ChainError as err:
+        raise FremError(f"{err}{_where(ctx)}") from None
+    except (TypeError, ValueError) as err:
+        raise FremError(f"malformed chain section: {err}{_where(ctx)}") from None
+
+
+def _discretised(spec: Mapping, ctx: str):
+    """Chain from a continuum rod with a layout (finray_model.frem.layouts, frem.elastica)."""
+    try:
+        from . import elastica as el
+        from . import layouts
+    except ImportError as err:  # pragma: no cover - depends on the accuracy engineer's modules
+        raise FremError(f"chain.rod needs finray_model.frem.layouts/elastica: {err}") from None
+    rd = spec["rod"]
+    rod = el.Rod.uniform(rd["length"], rd["ei"]) if "ei" in rd else el.Rod.parabolic(rd["length"], rd["ei0"], rd["apex"])
+    base = el.Base(**dict(spec.get("base", {}) or {}))
+    return layouts.discretise(rod, int(spec.get("num_elements", 8)), spec.get("layout", "paper"), base)
+
+
+def locate_arclength(chain: Chain, s: float) -> tuple[int, float]:
+    """(link, offset) of the point at arc length ``s`` along the undeformed chain (a joint belongs
+    to the proximal link, the tip to the last link)."""
+    starts = chain.joint_arclength
+    ends = starts + chain.lengths
+    if not (np.isfinite(s) and starts[0] - 1e-12 <= s <= ends[-1] + 1e-12):
+        raise FremError(f"arc length {s} m is outside the chain [{starts[0]:g}, {ends[-1]:g}] m")
+    i = int(np.clip(np.searchsorted(ends, s - 1e-12), 0, chain.n - 1))
+    return i + 1, float(np.clip(s - starts[i], 0.0, chain.lengths[i]))
+
+
+def _link_offset(chain: Chain, d: Mapping, ctx: str) -> tuple[int, float]:
+    if "s" in d:
+        return locate_arclength(chain, _num(d, "s", ctx))
+    if "link" not in d:
+        raise FremError(f"give 'link' and 'offset', or 's' (arc length){_where(ctx)}")
+    return int(d["link"]), _num(d, "offset", ctx, 0.0)
+
+
+def _load(chain: Chain, d: Mapping, ctx: str) -> Load:
+    kind = d.get("type")
+    if kind == "fixed_force":
+        link, off = _link_offset(chain, d, ctx)
+        return FixedForce(link, off, d.get("force"))
+    if kind == "follower_force":
+        link, off = _link_offset(chain, d, ctx)
+        return FollowerForce(link, off, _num(d, "magnitude", ctx))
+    if kind == "joint_torque":
+        return JointTorque(_num(d, "torque", ctx), int(d.get("joint", 1)))
+    raise FremError(f"unknown load type {kind!r} (fixed_force, follower_force, joint_torque){_where(ctx)}")
+
+
+def _contact(chain: Chain, d: Mapping, ctx: str) -> Contact:
+    kind = d.get("type")
+    if kind == "plane":
+        link, off = _link_offset(chain, d, ctx)
+        return PlaneContact(link, off, d.get("point"), d.get("normal", (0.0, -1.0)))
+    if kind == "point":
+        return PointContact(d.get("point"), int(d.get("side", 1)))
+    if kind == "sphere":
+        return SphereContact(d.get("center", d.get("centre")), _num(d, "radius", ctx), int(d.get("side", 1)))
+    raise FremError(f"unknown contact type {kind!r} (plane, point, sphere){_where(ctx)}")
+
+
+def scene_from_mapping(data: Mapping, base_dir: Path | None = None, source: Path | None = None) -> Scene:
+    """A :class:`Scene` from a parsed YAML mapping."""
+    where = str(source) if source else "scene"
+    if not isinstance(data, Mapping):
+        raise FremError(f"{where}: a scene must be a mapping, got {type(data).__name__}")
+    known = {"name", "description", "chain", "motor_torque", "loads", "contacts", "solver", "reference"}
+    unknown = set(data) - known
+    if unknown:
+        raise FremError(f"{where}: unknown top-level keys {sorted(unknown)} (known: {sorted(known)})")
+    chain = chain_from_mapping(data.get("chain"), base_dir, f"{where}: chain")
+    loads, contacts = [], []
+    try:
+        for i, d in enumerate(data.get("loads") or []):
+            loads.append(_load(chain, d, f"{where}: loads[{i}]"))
+        for i, d in enumerate(data.get("contacts") or []):
+            contacts.append(_contact(chain, d, f"{where}: contacts[{i}]"))
+    except (ChainError, AttributeError) as err:
+        raise FremError(f"{where}: {err}") from None
+    solver = dict(data.get("solver") or {})
+    bad = set(solver) - _SOLVER_KEYS - _SOLVE_KEYS
+    if bad:
+        raise FremError(f"{where}: unknown solver keys {sorted(bad)} (known: {sorted(_SOLVER_KEYS | _SOLVE_KEYS)})")
+    popts = {k: v for k, v in solver.items() if k in _SOLVER_KEYS}
+    sopts = {k: v for k, v in solver.items() if k in _SOLVE_KEYS}
+    if "continuation" in sopts and isinstance(sopts["continuation"], str) and sopts["continuation"] != "auto":
+        sopts["continuation"] = {"true": True, "false": False, "always": True, "never": False}.get(
+            sopts["continuation"].lower(), sopts["continuation"])
+    scene = Scene(str(data.get("name", source.stem if source else "scene")), chain, loads, contacts,
+                  _num(data, "motor_torque", where, 0.0), popts, sopts, str(data.get("description", "")),
+                  data.get("reference"), source)
+    scene.problem()  # validate every option and load against the chain now
+    return scene
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        with Path(path).open() as fh:
+            return yaml.safe_load(fh)
+    except OSError as err:
+        raise FremError(f"Could not read {path}: {err}") from None
+    except yaml.YAMLError as err:
+        raise FremError(f"Could not parse YAML {path}: {err}") from None
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read a scene file; a bare name (e.g. ``load_cell_test``) is looked up in :data:`SCENE_DIR`."""
+    p = Path(path)
+    if not p.exists() and not p.suffix and len(p.parts) == 1:
+        shipped = SCENE_DIR / f"{p.name}.yaml"
+        if not shipped.exists():
+            have = sorted(q.stem for q in SCENE_DIR.glob("*.yaml")) if SCENE_DIR.is_dir() else []
+            raise FremError(f"no scene file {str(p)!r} and no shipped scene of that name in {SCENE_DIR} "
+                            f"(shipped: {have or 'none found'})")
+        p = shipped
+    return scene_from_mapping(_read_yaml(p), p.parent, p)
+
+
+def write_calibration(path: str | Path, lengths, k1: float, c1: float | None = None, *, base_offset: float = 0.0,
+                      extra: Mapping | None = None) -> None:
+    """Write a calibration YAML (``chain:`` section a scene can reference) for a parabolic chain."""
+    chain: dict[str, Any] = {"lengths": [float(v) for v in np.asarray(lengths, dtype=float)],
+                             "base_offset": float(base_offset),
+                             "stiffness": {"law": "parabolic", "k1": float(k1)}}
+    if c1 is not None and np.isfinite(c1):
+        chain["damping"] = {"law": "parabolic", "c1": float(c1)}
+    doc = {"chain": chain}
+    if extra:
+        doc["identification"] = dict(extra)
+    with Path(path).open("w") as fh:
+        yaml.safe_dump(doc, fh, sort_keys=False)
