@@ -1,0 +1,162 @@
+"""``finray-bringup``: start the whole finray suite with one command.
+
+Simulated rig (default) or the real Arduino, the driver, the virtual or a real camera, the tracker,
+the FREM model and a recorder, each node in its own process, supervised by
+:class:`finray_bringup.supervisor.Supervisor`: Ctrl-C (or ``--duration``) stops the producers
+first and the recorder last, so every message already published reaches the bag.
+
+    finray-bringup                                  # simulated rig + virtual camera, until Ctrl-C
+    finray-bringup --duration 20 --record out/run   # ... for 20 s, recorded to a bag
+    finray-bringup --rig serial --port /dev/ttyACM0 --camera /dev/video0 --record bags/run1
+
+On the lab PC ``ros2 launch finray_bringup finray.launch.py`` starts the same nodes with the
+standard launch system.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from finray_bringup.supervisor import ProcessSpec, Supervisor
+
+__all__ = ["SuiteOptions", "suite_specs", "main", "SUITE_TOPICS"]
+
+#: The topics the recorder writes (every topic of the suite; image topics only with --record-images).
+SUITE_TOPICS = [
+    "/finray/daq", "/finray/motor/joint_states", "/finray/load_cell/wrench", "/finray/motor/command",
+    "/finray/tracker/markers", "/finray/tracker/joint_states",
+    "/finray/model/estimate", "/finray/model/joint_states", "/finray/model/contact_wrench",
+    "/diagnostics",
+]
+IMAGE_TOPICS = ["/finray/camera/image_raw", "/finray/camera/camera_info"]
+
+
+@dataclass
+class SuiteOptions:
+    """What to run (see ``finray-bringup --help`` for each option's meaning)."""
+
+    rig: str = "sim"
+    port: str | None = None
+    scene: str = "load_cell_test"
+    camera: str = "virtual"
+    experiment: bool = True
+    tracker: bool = True
+    model: bool = True
+    record: Path | None = None
+    storage: str = "sqlite3"
+    record_images: bool = False
+    run_dir: Path | None = None
+    seed: int | None = None
+
+
+def _py(module: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", module, *args]
+
+
+def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
+    """The processes of the suite, in start order (pure: builds command lines only)."""
+    logs = run_dir / "logs"
+    specs: list[ProcessSpec] = []
+    if opts.record is not None:
+        topics = SUITE_TOPICS + (IMAGE_TOPICS if opts.record_images else [])
+        specs.append(ProcessSpec(
+            "recorder", _py("finray_model.recorder", "-o", str(opts.record), "-s", opts.storage, *topics),
+            stop_last=True, log=logs / "recorder.log",
+            ready=lambda: _log_has(logs / "recorder.log", "recording to")))
+    if opts.rig == "sim":
+        port = str(run_dir / "tty")
+        world = ["--link", port, "--scene", opts.scene]
+        if opts.experiment:
+            world.append("--experiment")
+        if opts.camera != "virtual":
+            world.append("--no-camera")
+        if opts.seed is not None:
+            world += ["--seed", str(opts.seed)]
+        specs.append(ProcessSpec("sim_world", _py("finray_bringup.sim_world", *world), log=logs / "sim_world.log",
+                                 ready=lambda: os.path.exists(port)))
+    else:
+        port = opts.port or "/dev/ttyACM0"
+    specs.append(ProcessSpec("driver", _py("finray_driver.driver_node", "--ros-args", "-p", f"port:={port}"),
+                             log=logs / "driver.log"))
+    if opts.tracker and opts.camera != "none":
+        if opts.camera == "virtual":
+            source = ["-p", "source:=topic"]
+        elif os.path.isfile(opts.camera):
+            source = ["-p", "source:=file", "-p", f"video_file:={opts.camera}"]
+        else:
+            source = ["-p", "source:=device", "-p", f"device:={opts.camera}"]
+        specs.append(ProcessSpec("tracker", _py("finray_tracker.tracker_node", "--ros-args", *source),
+                                 log=logs / "tracker.log"))
+    if opts.model:
+        specs.append(ProcessSpec("model", _py("finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}"),
+                                 log=logs / "model.log"))
+    return specs
+
+
+def _log_has(path: Path, text: str) -> bool:
+    try:
+        return text in path.read_text(errors="replace")
+    except OSError:
+        return False
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="finray-bringup", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Logs of every node go to RUN_DIR/logs/<node>.log.")
+    p.add_argument("--rig", choices=["sim", "serial"], default="sim",
+                   help="'sim': the simulated board on a pty (default); 'serial': the real Arduino on --port")
+    p.add_argument("--port", default=None, help="serial device of the real board (--rig serial; default /dev/ttyACM0)")
+    p.add_argument("--scene", default="load_cell_test",
+                   help="scene YAML (path, or name of a shipped scene) for the model and the simulated finger")
+    p.add_argument("--camera", default="virtual",
+                   help="'virtual' (rendered from the simulated finger; default), 'none', a video device "
+                        "(index or /dev/videoN) or a video file")
+    p.add_argument("--no-experiment", dest="experiment", action="store_false",
+                   help="simulated rig: do not run the scripted torque programme (ramps and holds to 0.4944 N m)")
+    p.add_argument("--no-tracker", dest="tracker", action="store_false", help="do not run the tracker")
+    p.add_argument("--no-model", dest="model", action="store_false", help="do not run the FREM model node")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    p.add_argument("--record", type=Path, default=None, help="record every suite topic to this bag directory")
+    p.add_argument("--storage", choices=["sqlite3", "mcap"], default="sqlite3", help="bag storage plugin")
+    p.add_argument("--record-images", action="store_true", help="also record the camera images (large)")
+    p.add_argument("--force", action="store_true", help="replace an existing --record bag")
+    p.add_argument("--run-dir", type=Path, default=None,
+                   help="where logs and the simulated pty go (default: a new temporary directory)")
+    p.add_argument("--seed", type=int, default=None, help="noise seed of the simulated rig and camera")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.duration is not None and args.duration <= 0:
+        print("finray-bringup: error: --duration must be > 0", file=sys.stderr)
+        return 2
+    if args.record is not None and args.record.exists():
+        if not args.force:
+            print(f"finray-bringup: error: {args.record} exists; use --force to replace it", file=sys.stderr)
+            return 2
+        shutil.rmtree(args.record)
+    if args.record is not None:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="finray-run-"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    opts = SuiteOptions(rig=args.rig, port=args.port, scene=args.scene, camera=args.camera,
+                        experiment=args.experiment, tracker=args.tracker, model=args.model, record=args.record,
+                        storage=args.storage, record_images=args.record_images, run_dir=run_dir, seed=args.seed)
+    specs = suite_specs(opts, run_dir)
+    print(f"[bringup] {len(specs)} processes: {', '.join(s.name for s in specs)}; logs in {run_dir / 'logs'}",
+          file=sys.stderr, flush=True)
+    rc = Supervisor(specs, drain=1.0).run(duration=args.duration)
+    if args.record is not None:
+        print(f"[bringup] bag: {args.record}", file=sys.stderr, flush=True)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

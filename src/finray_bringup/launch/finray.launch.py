@@ -1,0 +1,53 @@
+"""Lab-PC launch file: the same suite as `finray-bringup`, with the standard ROS 2 launch system.
+
+    ros2 launch finray_bringup finray.launch.py                       # simulated rig + virtual camera
+    ros2 launch finray_bringup finray.launch.py rig:=serial port:=/dev/ttyACM0 camera:=0
+    ros2 launch finray_bringup finray.launch.py record:=bags/run1 storage:=mcap
+
+(`ros2 bag record -s mcap /finray/daq ...` works as well as the suite's own recorder.)
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from finray_bringup.bringup import SUITE_TOPICS
+
+
+def _nodes(context):
+    get = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
+    rig, port, scene, camera, record = get("rig"), get("port"), get("scene"), get("camera"), get("record")
+    actions = []
+    if rig == "sim":
+        port = "/tmp/finray-sim/tty"
+        world = ["--link", port, "--scene", scene, "--experiment"]
+        if camera != "virtual":
+            world.append("--no-camera")
+        actions.append(Node(package="finray_bringup", executable="sim_world", arguments=world, output="screen"))
+    actions.append(Node(package="finray_driver", executable="driver_node", parameters=[{"port": port}],
+                        output="screen"))
+    if camera == "virtual":
+        actions.append(Node(package="finray_tracker", executable="tracker_node",
+                            parameters=[{"source": "topic"}], output="screen"))
+    elif camera != "none":
+        actions.append(Node(package="finray_tracker", executable="tracker_node",
+                            parameters=[{"source": "device", "device": camera}], output="screen"))
+    actions.append(Node(package="finray_model", executable="model_node", parameters=[{"scene": scene}],
+                        output="screen"))
+    if record:
+        actions.append(Node(package="finray_model", executable="finray-record",
+                            arguments=["-o", record, "-s", get("storage"), *SUITE_TOPICS], output="screen"))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument("rig", default_value="sim", description="sim (simulated board) or serial (Arduino)"),
+        DeclareLaunchArgument("port", default_value="/dev/ttyACM0", description="serial device (rig:=serial)"),
+        DeclareLaunchArgument("scene", default_value="load_cell_test", description="scene YAML path or name"),
+        DeclareLaunchArgument("camera", default_value="virtual",
+                              description="virtual, none, or a VideoCapture device index/path"),
+        DeclareLaunchArgument("record", default_value="", description="bag directory to record to (empty: none)"),
+        DeclareLaunchArgument("storage", default_value="sqlite3", description="sqlite3 or mcap"),
+        OpaqueFunction(function=_nodes),
+    ])
