@@ -1,0 +1,12 @@
+"""The one exception class of finray_driver."""
+from __future__ import annotations
+
+__all__ = ["DriverError"]
+
+
+class DriverError(Exception):
+    """Anything finray_driver cannot do: bad calibration file, bad protocol argument, port trouble.
+
+    Raised with the offending path or value and what was wrong with it.  Protocol *faults* in the
+    received byte stream are never raised: the parser counts them (see ``protocol.ParserStats``).
+    """
