@@ -1,0 +1,724 @@
+"""Replay analysis: align the bag's streams, rerun the estimator, compare with the sensors.
+
+Pipeline (:func:`replay`):
+
+1. :func:`read_streams` pulls the inputs out of the bag into arrays: the DAQ samples (motor
+   torque, load cell, status; ``/finray/daq``, or ``/finray/motor/joint_states`` efforts when a
+   bag has no DAQ topic), the tracker's link angles (``/finray/tracker/joint_states``) and the
+   load cell (the DAQ samples flagged ``load_cell_fresh``, else ``/finray/load_cell/wrench``).
+2. :func:`run_estimator` reruns :class:`finray_model.estimator.Estimator` per DAQ sample for each
+   requested fidelity (``sensorless``), and once more with the tracked angles (``fused``).
+3. :func:`compare_angles` / :func:`compare_force` compare the estimates with the tracker and
+   the load cell; :func:`table_vi` condenses the angles into the layout of the paper's Table VI;
+   :func:`speed_rows` puts solve-time percentiles beside the error each run achieves.
+
+Alignment rules (docs/replay.md):
+
+- time base: the messages' ``header.stamp`` (sample/capture times), not the bag's receive
+  times (used only when a header stamp is zero); streams are sorted by stamp, repeated DAQ
+  sequence numbers are dropped;
+- the DAQ samples drive the estimator; a tracker frame is fused into the first DAQ sample at or
+  after its stamp (causal, as live), if that sample is at most ``max_tracker_age`` later;
+- predicted vs tracked angles: the sensorless estimates are interpolated linearly to each
+  tracker frame's stamp between the two bracketing estimates (both converged, at most
+  ``max_gap`` apart); fused estimates are compared with the frame they fused;
+- estimated vs load-cell force: sensorless estimates interpolated to each load-cell reading's
+  stamp (same rule); fused estimates against the load cell interpolated to their stamps;
+- only converged estimates and measured (finite) angles take part.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from finray_model.convert import load_cell_from_wrench, stamp_ns
+from finray_model.estimator import FIDELITIES, Estimate, Estimator, Sample, TrackedAngles
+from finray_model.replay.errors import ReplayError
+from finray_model.replay.reader import BagReader
+
+__all__ = [
+    "TOPICS",
+    "DaqStream", "TrackerStream", "LoadStream", "Streams", "read_streams",
+    "RunResult", "run_estimator",
+    "AngleComparison", "compare_angles", "TableVI", "table_vi", "peak_window",
+    "ForceComparison", "compare_force",
+    "SpeedRow", "speed_rows", "percentiles",
+    "ReplayResult", "replay",
+]
+
+#: Topics the replay reads (fixed names of the suite).
+TOPICS = {
+    "daq": "/finray/daq",
+    "motor": "/finray/motor/joint_states",
+    "load_cell": "/finray/load_cell/wrench",
+    "tracker": "/finray/tracker/joint_states",
+    "estimate": "/finray/model/estimate",
+}
+
+
+# ====================================================================== streams
+@dataclass
+class DaqStream:
+    """Input samples, sorted by stamp: stamp [ns], seq, motor torque [N m], load-cell force [N]
+    (NaN unless fresh), status bits."""
+
+    t_ns: np.ndarray
+    seq: np.ndarray
+    torque: np.ndarray
+    load: np.ndarray
+    status: np.ndarray
+    topic: str
+
+    @property
+    def size(self) -> int:
+        return int(self.t_ns.size)
+
+    @property
+    def duration(self) -> float:
+        """Span of the stamps [s]."""
+        return float(self.t_ns[-1] - self.t_ns[0]) * 1e-9 if self.size > 1 else 0.0
+
+    @property
+    def rate(self) -> float:
+        """Median sample rate [Hz]."""
+        if self.size < 2:
+            return math.nan
+        return float(1e9 / np.median(np.diff(self.t_ns)))
+
+    def torque_at(self, t_ns: np.ndarray) -> np.ndarray:
+        """Motor torque interpolated at the given stamps."""
+        return np.interp(t_ns.astype(float), self.t_ns.astype(float), self.torque)
+
+
+@dataclass
+class TrackerStream:
+    """Tracked link angles per frame: stamp [ns], theta (M, N) (NaN = not measured), sigma (M, N)."""
+
+    t_ns: np.ndarray
+    theta: np.ndarray
+    sigma: np.ndarray
+    topic: str
+
+    @property
+    def size(self) -> int:
+        return int(self.t_ns.size)
+
+    @property
+    def rate(self) -> float:
+        if self.size < 2:
+            return math.nan
+        return float(1e9 / np.median(np.diff(self.t_ns)))
+
+
+@dataclass
+class LoadStream:
+    """Load-cell readings: stamp [ns], force [N] (positive = the finger pushes on the cell)."""
+
+    t_ns: np.ndarray
+    force: np.ndarray
+    source: str
+
+    @property
+    def size(self) -> int:
+        return int(self.t_ns.size)
+
+
+@dataclass
+class Streams:
+    """Everything the replay uses from a bag."""
+
+    daq: DaqStream
+    tracker: TrackerStream | None
+    load_cell: LoadStream | None
+    recorded_scene: str | None = None
+    warnings: list[str] = field(default_factory=list)
+
+
+def _stamp(msg: Any, bag_ns: int) -> int:
+    ns = stamp_ns(msg.header.stamp)
+    return ns if ns > 0 else int(bag_ns)
+
+
+def _progress(iterable, total: int, desc: str, enabled: bool):
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit="msg", leave=False, mininterval=0.5)
+
+
+def read_streams(bag: BagReader, *, n_joints: int | None = None, progress: bool = False) -> Streams:
+    """Read the replay's input streams from an open bag.
+
+    Raises:
+        ReplayError: no motor torque source (neither DAQ nor motor joint states) in the bag, or
+            no usable sample on it.
+    """
+    (torque_topic,) = bag.require((TOPICS["daq"], TOPICS["motor"]), what="with the motor torque to run the model from")
+    tracker_topic = TOPICS["tracker"] if bag.count(TOPICS["tracker"]) else None
+    # the DAQ carries the load cell itself; the wrench topic only stands in for it
+    wrench_topic = TOPICS["load_cell"] if bag.count(TOPICS["load_cell"]) and torque_topic != TOPICS["daq"] else None
+    estimate_topic = TOPICS["estimate"] if bag.count(TOPICS["estimate"]) else None
+    wanted = [t for t in (torque_topic, tracker_topic, wrench_topic) if t]
+    total = sum(bag.count(t) for t in wanted) + (1 if estimate_topic else 0)
+    daq_rows: list[tuple] = []
+    trk_rows: list[tuple] = []
+    wr_rows: list[tuple[int, float]] = []
+    recorded_scene = None
+    typ = {t: s.msgtype for t, s in bag.topics.items()}
+    it = bag.raw_messages(wanted)
+    for conn, bag_ns, data in _progress(it, total, "reading", progress):
+        topic = conn.topic
+        msg = bag.deserialize(data, conn.msgtype, topic)
+        if topic == TOPICS["daq"] and topic == torque_topic:
+            daq_rows.append((_stamp(msg, bag_ns), int(msg.seq), float(msg.motor_torque),
+                             float(msg.load_cell_force) if msg.load_cell_fresh else math.nan, int(msg.status)))
+        elif topic == torque_topic:  # motor joint states: effort = torque
+            if len(msg.effort):
+                daq_rows.append((_stamp(msg, bag_ns), len(daq_rows), float(msg.effort[0]), math.nan, 0))
+        elif topic == tracker_topic:
+            trk_rows.append((_stamp(msg, bag_ns), list(msg.name), np.asarray(msg.position, dtype=float),
+                             np.asarray(msg.effort, dtype=float)))
+        elif topic == wrench_topic:
+            t, f = load_cell_from_wrench(msg)
+            wr_rows.append((t if t > 0 else int(bag_ns), f))
+    if estimate_topic:  # the scene the live node used, from its first estimate
+        for conn, _, data in bag.raw_messages([estimate_topic]):
+            recorded_scene = str(bag.deserialize(data, conn.msgtype, estimate_topic).scene) or None
+            break
+    if not daq_rows:
+        raise ReplayError(f"bag {bag.path}: {torque_topic} has no usable samples (no motor torque)")
+    warnings: list[str] = []
+    arr = np.array([r[0] for r in daq_rows], dtype=np.int64)
+    order = np.argsort(arr, kind="stable")
+    seq = np.array([r[1] for r in daq_rows], dtype=np.int64)[order]
+    keep = np.ones(order.size, dtype=bool)
+    if torque_topic == TOPICS["daq"]:
+        _, first = np.unique(seq, return_index=True)
+        keep[:] = False
+        keep[first] = True
+        if (~keep).sum():
+            warnings.append(f"{(~keep).sum()} repeated DAQ sequence numbers dropped")
+    order = order[keep]
+    daq = DaqStream(
+        t_ns=arr[order],
+        seq=np.array([daq_rows[i][1] for i in order], dtype=np.int64),
+        torque=np.array([daq_rows[i][2] for i in order]),
+        load=np.array([daq_rows[i][3] for i in order]),
+        status=np.array([daq_rows[i][4] for i in order], dtype=np.int64),
+        topic=torque_topic)
+    gaps = np.diff(daq.seq) if torque_topic == TOPICS["daq"] else np.zeros(0)
+    if gaps.size and np.any(gaps > 1):
+        warnings.append(f"{int((gaps[gaps > 1] - 1).sum())} DAQ samples missing (sequence gaps)")
+
+    tracker = None
+    if trk_rows:
+        n = n_joints or max(len(r[2]) for r in trk_rows)
+        M = len(trk_rows)
+        theta = np.full((M, n), np.nan)
+        sigma = np.full((M, n), np.nan)
+        for m, (_, names, pos, eff) in enumerate(trk_rows):
+            idx = _joint_index(names, pos.size, n)
+            ok = idx >= 0
+            theta[m, idx[ok]] = pos[ok]
+            if eff.size == pos.size:
+                sigma[m, idx[ok]] = eff[ok]
+        t = np.array([r[0] for r in trk_rows], dtype=np.int64)
+        o = np.argsort(t, kind="stable")
+        tracker = TrackerStream(t[o], theta[o], sigma[o], tracker_topic)
+
+    load = None
+    fresh = np.isfinite(daq.load)
+    if fresh.any():
+        load = LoadStream(daq.t_ns[fresh], daq.load[fresh], f"{TOPICS['daq']} (load_cell_fresh)")
+    elif torque_topic == TOPICS["daq"] and bag.count(TOPICS["load_cell"]):
+        # a DAQ without fresh load-cell readings: fall back to the wrench topic
+        for conn, bag_ns, data in bag.raw_messages([TOPICS["load_cell"]]):
+            t, f = load_cell_from_wrench(bag.deserialize(data, conn.msgtype, conn.topic))
+            wr_rows.append((t if t > 0 else int(bag_ns), f))
+        wrench_topic = TOPICS["load_cell"]
+    if load is None and wr_rows:
+        t = np.array([r[0] for r in wr_rows], dtype=np.int64)
+        o = np.argsort(t, kind="stable")
+        load = LoadStream(t[o], np.array([r[1] for r in wr_rows])[o], f"{wrench_topic} (force.z)")
+    return Streams(daq, tracker, load, recorded_scene, warnings)
+
+
+def _joint_index(names: Sequence[str], size: int, n: int) -> np.ndarray:
+    """Column of each position: by name joint_<i> when named, else in order."""
+    idx = np.full(size, -1, dtype=np.int64)
+    if len(names) == size and size:
+        for k, name in enumerate(names):
+            if name.startswith("joint_") and name[6:].isdigit() and 1 <= int(name[6:]) <= n:
+                idx[k] = int(name[6:]) - 1
+        return idx
+    m = min(size, n)
+    idx[:m] = np.arange(m)
+    return idx
+
+
+# ====================================================================== estimator runs
+@dataclass
+class RunResult:
+    """One pass of the estimator over the bag (one fidelity, one source)."""
+
+    fidelity: str
+    source: str
+    daq_index: np.ndarray  # index of each processed sample in the DaqStream
+    frame_index: np.ndarray  # tracker frame fused into it (-1: none)
+    t_ns: np.ndarray
+    theta: np.ndarray  # (S, N)
+    force: np.ndarray  # (S, 2)
+    force_sigma: np.ndarray
+    in_contact: np.ndarray
+    converged: np.ndarray
+    valid: np.ndarray
+    solve_time: np.ndarray
+    iterations: np.ndarray
+    wall_time: float
+    fidelity_used: list[str]
+    estimates: list[Estimate] | None = None
+    cpu_time: float = math.nan  # process CPU time of the pass (excludes waiting for a busy CPU)
+
+    @property
+    def key(self) -> str:
+        return f"{self.fidelity}/{self.source}"
+
+    @property
+    def size(self) -> int:
+        return int(self.t_ns.size)
+
+    @property
+    def force_magnitude(self) -> np.ndarray:
+        return np.hypot(self.force[:, 0], self.force[:, 1])
+
+
+def fused_schedule(daq: DaqStream, tracker: TrackerStream, max_age_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(daq indices, frame indices): each frame goes to the first DAQ sample at/after its stamp."""
+    pos = np.searchsorted(daq.t_ns, tracker.t_ns, side="left")
+    ok = pos < daq.size
+    ok[ok] &= (daq.t_ns[pos[ok]] - tracker.t_ns[ok]) <= max_age_ns
+    frames = np.flatnonzero(ok & np.any(np.isfinite(tracker.theta), axis=1))
+    d = pos[frames]
+    # two frames before one sample: the later frame wins
+    last = np.r_[d[1:] != d[:-1], True] if d.size else np.zeros(0, dtype=bool)
+    return d[last], frames[last]
+
+
+def run_estimator(streams: Streams, make_estimator: Callable[..., Estimator], *, fidelity: str,
+                  source: str = "sensorless", every: int = 1, keep: bool = False,
+                  progress: bool = False, **estimator_kwargs) -> RunResult:
+    """Rerun the estimator over the DAQ samples.
+
+    Args:
+        streams: from :func:`read_streams`.
+        make_estimator: ``make_estimator(fidelity=..., mode=..., **estimator_kwargs)`` -> Estimator.
+        fidelity: model fidelity of the pass.
+        source: ``"sensorless"`` (every ``every``-th sample, torque only) or ``"fused"`` (the
+            samples that receive a tracker frame, see :func:`fused_schedule`).
+        every: process every ``every``-th DAQ sample (sensorless passes).
+        keep: keep the :class:`Estimate` objects (for writing a bag).
+    """
+    daq, tracker = streams.daq, streams.tracker
+    if source == "fused":
+        if tracker is None:
+            raise ReplayError("a fused pass needs the tracker's joint states in the bag")
+        est = make_estimator(fidelity=fidelity, mode="fused", **estimator_kwargs)
+        d_idx, f_idx = fused_schedule(daq, tracker, est.max_tracker_age_ns)
+    elif source == "sensorless":
+        est = make_estimator(fidelity=fidelity, mode="sensorless", **estimator_kwargs)
+        d_idx = np.arange(0, daq.size, max(1, int(every)))
+        f_idx = np.full(d_idx.size, -1)
+    else:
+        raise ReplayError(f"unknown source {source!r}")
+    S, n = d_idx.size, est.chain.n
+    theta = np.full((S, n), np.nan)
+    force = np.full((S, 2), np.nan)
+    sig = np.full(S, np.nan)
+    inc = np.zeros(S, dtype=bool)
+    conv = np.zeros(S, dtype=bool)
+    valid = np.zeros(S, dtype=bool)
+    st = np.zeros(S)
+    nit = np.zeros(S, dtype=np.int64)
+    used: set[str] = set()
+    kept: list[Estimate] | None = [] if keep else None
+    t_ns, seq, tq, ld, stat = daq.t_ns, daq.seq, daq.torque, daq.load, daq.status
+    start = time.perf_counter()
+    cpu0 = time.process_time()
+    rng = _progress(range(S), S, f"{fidelity}/{source}", progress)
+    for k in rng:
+        i = int(d_idx[k])
+        tracked = None
+        fi = int(f_idx[k])
+        if fi >= 0:
+            tracked = TrackedAngles(int(tracker.t_ns[fi]), tracker.theta[fi], tracker.sigma[fi])
+        e = est.update(Sample(int(t_ns[i]), int(seq[i]), float(tq[i]), tracked, float(ld[i]), int(stat[i])))
+        theta[k] = e.joint_angles
+        force[k] = e.contact_force
+        sig[k] = e.contact_force_sigma
+        inc[k] = e.in_contact
+        conv[k] = e.converged
+        valid[k] = e.valid
+        st[k] = e.solve_time
+        nit[k] = e.iterations
+        used.add(e.fidelity)
+        if kept is not None:
+            kept.append(e)
+    wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu0
+    return RunResult(fidelity, source, d_idx, f_idx, t_ns[d_idx], theta, force, sig, inc, conv, valid,
+                     st, nit, wall, sorted(used), kept, cpu)
+
+
+# ====================================================================== comparisons
+def _interp_rows(t_src: np.ndarray, y_src: np.ndarray, ok_src: np.ndarray, t_dst: np.ndarray,
+                 max_gap_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of rows y_src (S, ...) at t_dst; (values, usable mask)."""
+    ts = t_src[ok_src]
+    ys = y_src[ok_src]
+    out_shape = (t_dst.size,) + y_src.shape[1:]
+    if ts.size == 0:
+        return np.full(out_shape, np.nan), np.zeros(t_dst.size, dtype=bool)
+    hi = np.searchsorted(ts, t_dst, side="left")
+    exact = (hi < ts.size) & (ts[np.minimum(hi, ts.size - 1)] == t_dst)
+    lo = np.clip(hi - 1, 0, ts.size - 1)
+    hi_c = np.clip(hi, 0, ts.size - 1)
+    inside = (hi > 0) & (hi < ts.size) & ((ts[hi_c] - ts[lo]) <= max_gap_ns)
+    usable = inside | exact
+    w = np.zeros(t_dst.size)
+    span = (ts[hi_c] - ts[lo]).astype(float)
+    np.divide((t_dst - ts[lo]).astype(float), span, out=w, where=span > 0)
+    w = np.where(exact, 1.0, w)
+    lo = np.where(exact, hi_c, lo)
+    w = w.reshape((-1,) + (1,) * (y_src.ndim - 1))
+    vals = ys[lo] * (1.0 - w) + ys[hi_c] * w
+    vals[~usable] = np.nan
+    return vals, usable
+
+
+@dataclass
+class AngleComparison:
+    """Predicted vs tracked link angles of one run at the tracker frames used."""
+
+    key: str
+    frame_index: np.ndarray  # tracker frames compared
+    t_ns: np.ndarray
+    measured: np.ndarray  # (F, N), NaN = not measured
+    predicted: np.ndarray  # (F, N)
+    torque: np.ndarray  # motor torque at the frames [N m]
+
+    @property
+    def error(self) -> np.ndarray:
+        """predicted - measured (F, N) [rad] (NaN where not measured)."""
+        return self.predicted - self.measured
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.t_ns.size)
+
+    def rms(self) -> np.ndarray:
+        """RMS error per joint [rad]."""
+        e = self.error
+        with np.errstate(invalid="ignore"), _quiet():
+            return np.sqrt(np.nanmean(e ** 2, axis=0)) if e.size else np.full(e.shape[1], np.nan)
+
+    def max_abs(self) -> np.ndarray:
+        e = np.abs(self.error)
+        return np.nanmax(np.where(np.isfinite(e), e, -np.inf), axis=0) if e.shape[0] else np.full(e.shape[1], np.nan)
+
+    def rms_all(self) -> float:
+        e = self.error[np.isfinite(self.error)]
+        return float(np.sqrt(np.mean(e ** 2))) if e.size else math.nan
+
+    def max_all(self) -> float:
+        e = np.abs(self.error[np.isfinite(self.error)])
+        return float(e.max()) if e.size else math.nan
+
+
+def compare_angles(run: RunResult, streams: Streams, *, max_gap: float = 0.01) -> AngleComparison | None:
+    """Predicted vs tracked angles (alignment rules in the module docstring); None without tracker."""
+    tr = streams.tracker
+    if tr is None or tr.size == 0:
+        return None
+    if run.source == "fused":
+        ok = (run.frame_index >= 0) & run.converged
+        frames = run.frame_index[ok]
+        pred = run.theta[ok]
+    else:
+        pred, usable = _interp_rows(run.t_ns, run.theta, run.converged, tr.t_ns, int(max_gap * 1e9))
+        frames = np.flatnonzero(usable)
+        pred = pred[usable]
+    meas = tr.theta[frames]
+    t = tr.t_ns[frames]
+    return AngleComparison(run.key, frames, t, meas, pred, streams.daq.torque_at(t))
+
+
+def peak_window(torque: np.ndarray, fraction: float = 0.98) -> np.ndarray:
+    """Mask of the samples where |torque| >= fraction * max |torque| (the hold at the applied moment)."""
+    a = np.abs(np.asarray(torque, dtype=float))
+    if a.size == 0 or not np.isfinite(a).any():
+        return np.zeros(a.size, dtype=bool)
+    return a >= fraction * np.nanmax(a)
+
+
+@dataclass
+class TableVI:
+    """Per link: measured (tracker), predicted, error % = 100 |pred - meas| / |meas| (paper, Table VI)."""
+
+    key: str
+    measured: np.ndarray
+    predicted: np.ndarray
+    error_pct: np.ndarray
+    abs_error: np.ndarray
+    n_frames: int
+    window: str
+
+
+def table_vi(cmp: AngleComparison, *, window: str = "peak", fraction: float = 0.98,
+             min_angle: float = 1e-3) -> TableVI:
+    """The Table VI layout for one run: means over the window's frames.
+
+    ``window`` = "peak": frames where |motor torque| >= ``fraction`` of its maximum (the hold
+    at the applied moment, as the paper's final link angles); "all": every compared frame.
+    Error % is NaN where |measured| < ``min_angle`` (the paper's relative error is undefined).
+    """
+    if window == "peak":
+        sel = peak_window(cmp.torque, fraction)
+        label = f"frames with |motor torque| >= {fraction:.0%} of its peak"
+        if not sel.any():
+            sel = np.ones(cmp.n_frames, dtype=bool)
+            label = "all frames (no frame at the torque peak)"
+    elif window == "all":
+        sel = np.ones(cmp.n_frames, dtype=bool)
+        label = "all frames"
+    else:
+        raise ReplayError(f"unknown Table VI window {window!r} (peak or all)")
+    meas = cmp.measured[sel]
+    pred = np.where(np.isfinite(meas), cmp.predicted[sel], np.nan)
+    with np.errstate(invalid="ignore"), _quiet():
+        m = np.nanmean(meas, axis=0) if meas.size else np.full(cmp.measured.shape[1], np.nan)
+        p = np.nanmean(pred, axis=0) if pred.size else np.full(cmp.measured.shape[1], np.nan)
+    err = np.abs(p - m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pct = np.where(np.abs(m) >= min_angle, 100.0 * err / np.abs(m), np.nan)
+    return TableVI(cmp.key, m, p, pct, err, int(sel.sum()), label)
+
+
+class _quiet:
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        return self._w.__exit__(*exc)
+
+
+@dataclass
+class ForceComparison:
+    """Estimated contact-force magnitude vs the load cell, over time."""
+
+    key: str
+    t_ns: np.ndarray
+    measured: np.ndarray
+    estimated: np.ndarray
+    torque: np.ndarray
+
+    @property
+    def error(self) -> np.ndarray:
+        return self.estimated - self.measured
+
+    @property
+    def n(self) -> int:
+        return int(self.t_ns.size)
+
+    @property
+    def rmse(self) -> float:
+        return float(np.sqrt(np.mean(self.error ** 2))) if self.n else math.nan
+
+    @property
+    def max_abs(self) -> float:
+        return float(np.abs(self.error).max()) if self.n else math.nan
+
+    @property
+    def range(self) -> float:
+        return float(self.measured.max() - self.measured.min()) if self.n else math.nan
+
+    @property
+    def pct_of_range(self) -> float:
+        r = self.range
+        return 100.0 * self.rmse / r if self.n and r > 0 else math.nan
+
+    def peak(self, fraction: float = 0.98) -> tuple[float, float, float]:
+        """(measured mean, estimated mean, error %) over the torque-peak window."""
+        sel = peak_window(self.torque, fraction)
+        if not sel.any():
+            return math.nan, math.nan, math.nan
+        m, e = float(self.measured[sel].mean()), float(self.estimated[sel].mean())
+        return m, e, (100.0 * abs(e - m) / abs(m) if m != 0 else math.nan)
+
+
+def compare_force(run: RunResult, streams: Streams, *, max_gap: float = 0.01) -> ForceComparison | None:
+    """Estimated |contact force| vs load cell (alignment rules in the module docstring)."""
+    lc = streams.load_cell
+    if lc is None or lc.size == 0:
+        return None
+    mag = run.force_magnitude
+    if run.source == "fused":
+        ok = run.converged
+        t = run.t_ns[ok]
+        meas, usable = _interp_rows(lc.t_ns, lc.force, np.ones(lc.size, dtype=bool), t, int(0.05 * 1e9))
+        est = mag[ok][usable]
+        meas = meas[usable]
+        t = t[usable]
+    else:
+        est, usable = _interp_rows(run.t_ns, mag, run.converged, lc.t_ns, int(max_gap * 1e9))
+        t = lc.t_ns[usable]
+        meas = lc.force[usable]
+        est = est[usable]
+    return ForceComparison(run.key, t, meas, est, streams.daq.torque_at(t))
+
+
+# ====================================================================== speed vs error
+def percentiles(x: np.ndarray, q: Sequence[float] = (50, 90, 99)) -> list[float]:
+    """Percentiles of the finite values (NaN when none)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return [float(np.percentile(x, qq)) if x.size else math.nan for qq in q]
+
+
+@dataclass
+class SpeedRow:
+    """One run's cost beside the error it achieves."""
+
+    key: str
+    fidelity: str
+    source: str
+    samples: int
+    p50_us: float
+    p90_us: float
+    p99_us: float
+    converged_pct: float
+    realtime_factor: float
+    angle_rms: float
+    angle_max: float
+    force_rmse: float
+    force_pct_range: float
+
+
+def speed_rows(runs: Sequence[RunResult], angles: dict, forces: dict, streams: Streams) -> list[SpeedRow]:
+    """Solve-time percentiles per fidelity/source beside their angle and force errors."""
+    rows = []
+    for r in runs:
+        p50, p90, p99 = (v * 1e6 for v in percentiles(r.solve_time))
+        span = float(r.t_ns[-1] - r.t_ns[0]) * 1e-9 if r.size > 1 else 0.0
+        a, f = angles.get(r.key), forces.get(r.key)
+        rows.append(SpeedRow(
+            r.key, r.fidelity, r.source, r.size, p50, p90, p99,
+            100.0 * float(r.converged.mean()) if r.size else math.nan,
+            span / r.wall_time if r.wall_time > 0 else math.nan,
+            a.rms_all() if a else math.nan, a.max_all() if a else math.nan,
+            f.rmse if f else math.nan, f.pct_of_range if f else math.nan))
+    return rows
+
+
+# ====================================================================== the whole replay
+@dataclass
+class ReplayResult:
+    """Everything the report shows."""
+
+    bag_path: str
+    storage: str
+    topics: dict
+    scene: str
+    streams: Streams
+    runs: list[RunResult]
+    angles: dict[str, AngleComparison]
+    forces: dict[str, ForceComparison]
+    tables: dict[str, TableVI]
+    speed: list[SpeedRow]
+    timing: dict[str, float]
+    warnings: list[str]
+    options: dict[str, Any]
+
+    def run(self, fidelity: str, source: str = "sensorless") -> RunResult:
+        for r in self.runs:
+            if r.fidelity == fidelity and r.source == source:
+                return r
+        raise KeyError(f"{fidelity}/{source}")
+
+
+def replay(bag: BagReader, scene: Any, *, fidelities: Iterable[str] = ("quasi_static",),
+           fused: bool = True, every: int = 1, keep_estimates: bool = False, progress: bool = False,
+           max_gap: float = 0.01, table_window: str = "peak", estimator_options: dict | None = None,
+           streams: Streams | None = None) -> ReplayResult:
+    """Run the whole analysis on an open bag.
+
+    Args:
+        bag: the open bag.
+        scene: a scene (frem/scene.py) the estimator is built from.
+        fidelities: model fidelities of the sensorless passes.
+        fused: also run the fused pass when the bag has the tracker's angles.
+        every: process every ``every``-th DAQ sample in the sensorless passes.
+        keep_estimates: keep the estimates of the first fidelity (sensorless) and the fused
+            pass (for ``--write-bag``).
+        max_gap: largest gap between two estimates an interpolation may bridge [s].
+        table_window: "peak" or "all" (see :func:`table_vi`).
+        estimator_options: extra keyword arguments of :class:`Estimator`.
+    """
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+    fidelities = list(fidelities)
+    for f in fidelities:
+        if f not in FIDELITIES:
+            raise ReplayError(f"unknown fidelity {f!r}; choose from {FIDELITIES}")
+    opts = dict(estimator_options or {})
+    n = scene.chain.n
+    if streams is None:
+        streams = read_streams(bag, n_joints=n, progress=progress)
+    t_read = time.perf_counter() - t_start
+    warnings = list(bag.warnings) + list(streams.warnings)
+    if streams.tracker is not None and streams.tracker.theta.shape[1] != n:
+        warnings.append(f"tracker has {streams.tracker.theta.shape[1]} angles, the scene {n} joints")
+
+    def make(fidelity: str, mode: str, **kw) -> Estimator:
+        return Estimator.from_scene(scene, fidelity=fidelity, mode=mode, **{**opts, **kw})
+
+    runs: list[RunResult] = []
+    for i, fid in enumerate(fidelities):
+        runs.append(run_estimator(streams, make, fidelity=fid, source="sensorless", every=every,
+                                  keep=keep_estimates and i == 0, progress=progress,
+                                  uncertainty=keep_estimates and i == 0))
+    if fused and streams.tracker is not None:
+        runs.append(run_estimator(streams, make, fidelity="quasi_static", source="fused",
+                                  keep=keep_estimates, progress=progress, uncertainty=True))
+    angles, forces, tables = {}, {}, {}
+    for r in runs:
+        a = compare_angles(r, streams, max_gap=max_gap)
+        if a is not None and a.n_frames:
+            angles[r.key] = a
+            tables[r.key] = table_vi(a, window=table_window)
+        f = compare_force(r, streams, max_gap=max_gap)
+        if f is not None and f.n:
+            forces[r.key] = f
+    for r in runs:
+        bad = int((~r.converged).sum())
+        if bad:
+            warnings.append(f"{r.key}: {bad} of {r.size} estimates did not converge (left out of the comparisons)")
+    total = time.perf_counter() - t_start
+    cpu = time.process_time() - cpu_start
+    timing = {"read_s": t_read, "total_s": total, "cpu_s": cpu, "bag_duration_s": streams.daq.duration,
+              **{f"run_{r.key}_s": r.wall_time for r in runs}}
+    timing["realtime_factor"] = streams.daq.duration / total if total > 0 else math.nan
+    timing["realtime_factor_cpu"] = streams.daq.duration / cpu if cpu > 0 else math.nan
+    return ReplayResult(str(bag.path), bag.storage, {k: (v.msgtype, v.count) for k, v in bag.topics.items()},
+                        getattr(scene, "name", ""), streams, runs, angles, forces, tables,
+                        speed_rows(runs, angles, forces, streams), timing, warnings,
+                        {"fidelities": fidelities, "every": every, "max_gap": max_gap,
+                         "table_window": table_window, **opts})

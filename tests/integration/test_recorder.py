@@ -1,0 +1,200 @@
+"""Recorder -> bag -> reader round trip through real rclpy publishing (sqlite3 and mcap)."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+
+from finray_model.convert import message_to_dict  # noqa: E402
+from finray_model.replay.reader import open_bag  # noqa: E402
+
+
+def _messages(i: int):
+    """One fully filled message of every custom type (and a standard one), no NaNs."""
+    from finray_interfaces.msg import DaqSample, ModelEstimate, TrackedMarker, TrackedMarkers
+    from sensor_msgs.msg import JointState
+
+    d = DaqSample()
+    d.header.stamp.sec, d.header.stamp.nanosec, d.header.frame_id = 1000 + i, 123 * i, "finray_motor"
+    d.seq, d.device_time_us, d.current, d.bus_voltage = i, 10**12 + i, 0.25 * i, 12.1
+    d.motor_torque, d.load_cell_raw, d.load_cell_force, d.load_cell_fresh = 0.001 * i, -(2**23) + i, 1.5, i % 2 == 0
+    d.encoder_counts, d.encoder_angle, d.motor_command, d.status = -i, 0.01 * i, -0.5, DaqSample.STATUS_LOAD_CELL_STALE
+    e = ModelEstimate()
+    e.header.stamp.sec, e.header.frame_id = 2000 + i, "finray_base"
+    e.input_seq, e.scene, e.fidelity, e.source, e.num_elements, e.layout = i, "load_cell_test", "quasi_static", "fused", 3, "paper"
+    e.joint_angles = [0.1 * i, -0.2, 0.3]
+    e.motor_torque = 0.4944
+    e.contact_force.x, e.contact_force.y = 0.0, -5.5
+    e.contact_force_sigma, e.contact_link, e.contact_offset = 0.04, 5, 0.005
+    e.contact_point.x, e.contact_point.y, e.fingertip.x, e.fingertip.y = 0.046, 0.0, 0.1, 0.008
+    e.in_contact, e.converged, e.valid = True, True, i % 3 != 0
+    e.residual_norm, e.iterations, e.solve_time = 1e-13, 2, 2.5e-5
+    e.load_cell_residual, e.tracker_residual_rms = -0.01, 0.002
+    marker = TrackedMarker(id=f"dot{i}", index=i, visible=True, confidence=0.75, u=320.5, v=240.25, x=0.01, y=-0.002)
+    m = TrackedMarkers(image_frame_id="finray_camera", frame_index=i, num_expected=2, num_visible=1,
+                       markers=[marker, TrackedMarker(id="aruco7", index=1, visible=False)])
+    m.header.stamp.sec, m.header.frame_id = 3000 + i, "finray_base"
+    j = JointState(name=["joint_1", "joint_2"], position=[0.5 * i, -0.1], velocity=[], effort=[])
+    j.header.stamp.sec = 4000 + i
+    return {"/finray/daq": d, "/finray/model/estimate": e, "/finray/tracker/markers": m,
+            "/finray/test/marker": marker, "/finray/tracker/joint_states": j}
+
+
+def _publishers(node):
+    from finray_interfaces.msg import DaqSample, ModelEstimate, TrackedMarker, TrackedMarkers
+    from sensor_msgs.msg import JointState
+
+    reliable = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+    return {"/finray/daq": node.create_publisher(DaqSample, "/finray/daq", qos_profile_sensor_data),
+            "/finray/model/estimate": node.create_publisher(ModelEstimate, "/finray/model/estimate", reliable),
+            "/finray/tracker/markers": node.create_publisher(TrackedMarkers, "/finray/tracker/markers", reliable),
+            "/finray/test/marker": node.create_publisher(TrackedMarker, "/finray/test/marker", reliable),
+            "/finray/tracker/joint_states": node.create_publisher(JointState, "/finray/tracker/joint_states",
+                                                                  qos_profile_sensor_data)}
+
+
+def _same(a, b, path=""):
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for k, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{path}[{k}]")
+    elif isinstance(a, float):
+        assert a == float(b), (path, a, b)  # CDR keeps every bit
+    else:
+        assert a == b, (path, a, b)
+
+
+@pytest.fixture
+def ros_context():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_recorder_round_trip_of_every_custom_type(tmp_path, storage, ros_context):
+    from finray_model.recorder import BagRecorder
+
+    pub_node = rclpy.create_node("finray_test_publishers")
+    pubs = _publishers(pub_node)
+    rec = BagRecorder(tmp_path / "bag", storage=storage, discovery_period=0.1)
+    ex = SingleThreadedExecutor()
+    ex.add_node(rec)
+    ex.add_node(pub_node)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs.values()):
+        ex.spin_once(timeout_sec=0.05)
+    assert set(rec.topics) >= set(pubs), rec.topics
+    sent = []
+    for i in range(60):
+        msgs = _messages(i)
+        for topic, msg in msgs.items():
+            pubs[topic].publish(msg)
+        sent.append(msgs)
+        ex.spin_once(timeout_sec=0.0)
+        ex.spin_once(timeout_sec=0.0)
+    rec.drain(ex, quiet=0.3, timeout=5.0)
+    stats = rec.close()
+    rec.destroy_node()
+    pub_node.destroy_node()
+    for topic in pubs:
+        assert stats[topic].received == stats[topic].written == 60, (topic, stats[topic])
+    with open_bag(tmp_path / "bag") as bag:
+        assert bag.storage == storage
+        for topic in pubs:
+            assert bag.count(topic) == 60
+            assert bag.topics[topic].type_source == "bag"  # definitions written into the bag
+        got = {t: [] for t in pubs}
+        for m in bag.messages():
+            got[m.topic].append(m.msg)
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in bag.connections()}
+    assert qos["/finray/daq"].reliability.name == "BEST_EFFORT"
+    assert qos["/finray/model/estimate"].reliability.name == "RELIABLE"
+    for topic in pubs:
+        for i, msg in enumerate(got[topic]):
+            _same(message_to_dict(sent[i][topic]), message_to_dict(msg), topic)
+
+
+def _wait_for_subscriber(ex, pub, timeout=15.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and pub.get_subscription_count() == 0:
+        ex.spin_once(timeout_sec=0.05)
+    return pub.get_subscription_count() > 0
+
+
+def test_finray_record_loses_nothing_on_sigint(tmp_path, ros_env, ros_context):
+    from finray_interfaces.msg import DaqSample
+
+    out = tmp_path / "sig"
+    proc = subprocess.Popen([sys.executable, "-m", "finray_model.recorder", "-o", str(out), "-s", "mcap",
+                             "/finray/daq"], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        node = rclpy.create_node("finray_test_sigint_pub")
+        pub = node.create_publisher(DaqSample, "/finray/daq", QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        assert _wait_for_subscriber(ex, pub), "recorder never subscribed"
+        time.sleep(0.5)  # let the reliable match settle
+        n = 400
+        for i in range(n):
+            m = DaqSample()
+            m.seq = i
+            m.header.stamp.sec = 1
+            m.header.stamp.nanosec = i
+            pub.publish(m)
+            if i % 50 == 0:
+                time.sleep(0.01)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        log, _ = proc.communicate(timeout=20)
+        node.destroy_node()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, log
+    assert "received 400, written 400" in log, log
+    with open_bag(out) as bag:
+        seqs = [m.msg.seq for m in bag.messages(["/finray/daq"])]
+    assert seqs == list(range(400))
+
+
+def test_finray_record_duration_ends_by_itself(tmp_path, ros_env):
+    out = tmp_path / "dur"
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "finray_model.recorder", "-o", str(out), "-d", "1.5",
+                           "-s", "sqlite3"], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr + done.stdout
+    assert time.monotonic() - t0 >= 1.5
+    assert (out / "metadata.yaml").is_file() and (out / "dur.db3").is_file()
+    with open_bag(out, allow_empty=True) as bag:  # only the recorder's own /diagnostics ran
+        assert bag.storage == "sqlite3" and set(bag.topics) <= {"/diagnostics"}
+        statuses = [st for m in bag.messages() for st in m.msg.status]
+    assert all("bag recorder" in st.name for st in statuses)
+
+
+def test_finray_record_refuses_an_existing_bag(tmp_path, ros_env):
+    out = tmp_path / "exists"
+    out.mkdir()
+    done = subprocess.run([sys.executable, "-m", "finray_model.recorder", "-o", str(out), "-d", "0.2"],
+                          env=ros_env, capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2
+    assert "exists" in done.stderr
+    assert not any(out.iterdir())
+    assert Path(out).is_dir()

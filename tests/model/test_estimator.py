@@ -1,0 +1,259 @@
+"""The per-sample estimator (finray_model.estimator): sensorless, fused, dynamic fidelities.
+
+Expectations are independent of the solver under test: equilibrium checked with the chain's
+own point Jacobian (K theta = tau e_1 + J^T f, eq. 24), closed forms for the free finger,
+finite differences for the force uncertainty, the forward problem for the fused estimate.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from finray_model.estimator import Estimate, Estimator, Sample, TrackedAngles, fuse
+from finray_model.frem.chain import Chain
+from finray_model.frem.loads import FixedForce, FremError, MotorTorque, PlaneContact
+from finray_model.frem.scene import load_scene
+from finray_model.frem.statics import StaticProblem
+
+PLANE_Y = 0.0
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene("load_cell_test")
+
+
+@pytest.fixture(scope="module")
+def est(scene):
+    return Estimator.from_scene(scene)
+
+
+def _equilibrium_residual(chain: Chain, theta, tau, link, offset, force) -> np.ndarray:
+    """K theta - tau e_1 - J^T f with J from Chain.point_jacobian (independent of the kernels)."""
+    jac = chain.point_jacobian(theta, link, offset)[:2]
+    rhs = np.zeros(chain.n)
+    rhs[0] = tau
+    return chain.stiffness * theta - rhs - jac.T @ np.asarray(force)
+
+
+@pytest.mark.parametrize("tau", [0.1, 0.3, 0.4944])
+def test_sensorless_estimate_is_an_equilibrium_against_the_plane(scene, tau):
+    e = Estimator.from_scene(scene).update(Sample(1, 7, tau))
+    assert e.converged and e.valid and e.source == "sensorless" and e.fidelity == "quasi_static"
+    assert e.in_contact and e.contact_link == 5 and e.contact_offset == pytest.approx(0.005)
+    # the plane pushes along -y (its normal) on the finger
+    assert e.contact_force[0] == pytest.approx(0.0, abs=1e-12) and e.contact_force[1] < 0
+    res = _equilibrium_residual(scene.chain, e.joint_angles, tau, 5, 0.005, e.contact_force)
+    assert np.abs(res).max() < 1e-9
+    # the contact point lies on the load cell's face (y = 0 plane), computed by the chain
+    p = scene.chain.point_on_link(e.joint_angles, 5, 0.005)
+    assert p[1] == pytest.approx(PLANE_Y, abs=1e-10)
+    np.testing.assert_allclose(e.contact_point, p, atol=1e-10)
+    tip = scene.chain.joint_positions(e.joint_angles)[-1]
+    np.testing.assert_allclose(e.fingertip, tip, atol=1e-12)
+    assert e.input_seq == 7 and e.stamp_ns == 1 and e.motor_torque == tau
+    assert e.num_elements == 8 and e.scene == "load_cell_test"
+
+
+def test_force_sigma_is_the_torque_sensitivity(scene):
+    est = Estimator.from_scene(scene, torque_sigma=0.004)
+    e = est.update(Sample(0, 0, 0.4))
+    problem = StaticProblem(scene.chain, scene.contacts)
+    h = 1e-6
+    d = (problem.solve(0.4 + h).multipliers[0] - problem.solve(0.4 - h).multipliers[0]) / (2 * h)
+    assert e.contact_force_sigma == pytest.approx(abs(d) * 0.004, rel=1e-5)
+
+
+def test_free_finger_is_the_closed_form():
+    chain = Chain.paper()
+    # the plane far away on the other side: never touched by a positive torque
+    est = Estimator(chain, [PlaneContact(5, 0.005, (0.048, -0.05), (0.0, 1.0))], scene_name="free")
+    e = est.update(Sample(0, 0, 0.2))
+    assert e.converged and not e.in_contact
+    assert e.contact_link == 0 and np.all(e.contact_force == 0) and np.all(np.isnan(e.contact_point))
+    expected = np.zeros(8)
+    expected[0] = 0.2 / chain.stiffness[0]  # pure base torque: theta = [tau / k1, 0, ...]
+    np.testing.assert_allclose(e.joint_angles, expected, atol=1e-12)
+
+
+def test_warm_start_follows_a_torque_ramp(scene):
+    est = Estimator.from_scene(scene, uncertainty=False)
+    problem = StaticProblem(scene.chain, scene.contacts)
+    for i, tau in enumerate(np.linspace(0.0, 0.5, 26)):
+        e = est.update(Sample(i, i, float(tau)))
+        cold = problem.solve(float(tau))
+        assert e.converged
+        np.testing.assert_allclose(e.joint_angles, cold.theta, atol=1e-9)
+        assert e.contact_force_magnitude == pytest.approx(float(cold.multipliers[0]), abs=1e-9)
+        assert math.isnan(e.contact_force_sigma)  # uncertainty off
+
+
+def test_load_cell_and_tracker_residuals(est, scene):
+    truth = StaticProblem(scene.chain, scene.contacts).solve(0.45)
+    off = np.full(8, 0.01)
+    tr = TrackedAngles(0, truth.theta + off)
+    e = Estimator.from_scene(scene, mode="sensorless").update(
+        Sample(0, 0, 0.45, tracked=tr, load_cell_force=3.0))
+    assert e.source == "sensorless"
+    assert e.load_cell_residual == pytest.approx(float(truth.multipliers[0]) - 3.0, abs=1e-9)
+    assert e.tracker_residual_rms == pytest.approx(0.01, abs=1e-9)
+    e2 = est.update(Sample(0, 0, 0.45))
+    assert math.isnan(e2.load_cell_residual) and math.isnan(e2.tracker_residual_rms)
+
+
+def test_fused_with_exact_inputs_recovers_the_truth(scene):
+    tau = 0.4
+    truth = StaticProblem(scene.chain, scene.contacts).solve(tau)
+    est = Estimator.from_scene(scene)
+    e = est.update(Sample(10, 1, tau, tracked=TrackedAngles(10, truth.theta.copy(), np.full(8, 1e-3))))
+    assert e.source == "fused" and e.fidelity == "quasi_static" and e.converged and e.valid
+    np.testing.assert_allclose(e.joint_angles, truth.theta, atol=1e-8)
+    assert e.contact_force_magnitude == pytest.approx(float(truth.multipliers[0]), rel=1e-7)
+    assert 0 < e.contact_force_sigma < 1.0
+
+
+def test_fused_corrects_a_biased_torque(scene):
+    """Angles measured on the real finger pull a wrong torque's force estimate back."""
+    tau_true, bias = 0.4, 0.04
+    truth = StaticProblem(scene.chain, scene.contacts).solve(tau_true)
+    f_true = float(truth.multipliers[0])
+    tracked = TrackedAngles(0, truth.theta.copy(), np.full(8, 5e-4))
+    sensorless = Estimator.from_scene(scene, mode="sensorless").update(
+        Sample(0, 0, tau_true + bias, tracked=tracked))
+    est = Estimator.from_scene(scene, torque_sigma=0.02)
+    fused = est.update(Sample(0, 0, tau_true + bias, tracked=tracked))
+    err_s = abs(sensorless.contact_force_magnitude - f_true)
+    err_f = abs(fused.contact_force_magnitude - f_true)
+    assert err_s > 0.1  # the bias matters
+    assert err_f < 0.25 * err_s
+    assert fused.tracker_residual_rms < sensorless.tracker_residual_rms
+
+
+def test_fused_uncertainty_shrinks_with_better_angles(scene):
+    truth = StaticProblem(scene.chain, scene.contacts).solve(0.4)
+    sig = []
+    for s in (1e-2, 1e-3, 1e-4):
+        e = Estimator.from_scene(scene).update(Sample(0, 0, 0.4, tracked=TrackedAngles(0, truth.theta, np.full(8, s))))
+        sig.append(e.contact_force_sigma)
+    assert sig[0] > sig[1] > sig[2] > 0
+
+
+def test_fuse_only_measured_angles_count(scene):
+    problem = StaticProblem(scene.chain, scene.contacts)
+    truth = problem.solve(0.3)
+    tracked = truth.theta.copy()
+    tracked[[2, 6]] = np.nan
+    wrong = tracked.copy()
+    wrong[[2, 6]] = 5.0  # would wreck the fit if the mask were ignored
+    a = fuse(problem, 0.3, tracked, np.full(8, 1e-3), truth.theta, truth.multipliers, truth.active,
+             torque_sigma=0.005, gap_sigma=1e-3)
+    assert a.success and a.status == 0 and a.nit >= 1
+    np.testing.assert_allclose(a.theta, truth.theta, atol=1e-8)
+    b = fuse(problem, 0.3, wrong, np.full(8, 1e-3), truth.theta, truth.multipliers, truth.active,
+             torque_sigma=0.005, gap_sigma=1e-3)
+    assert np.abs(b.theta - truth.theta).max() > 0.01
+
+
+def test_stale_or_missing_tracker(scene):
+    truth = StaticProblem(scene.chain, scene.contacts).solve(0.3)
+    old = TrackedAngles(0, truth.theta)
+    now = int(0.2e9)  # 200 ms later, max_tracker_age 50 ms
+    auto = Estimator.from_scene(scene).update(Sample(now, 0, 0.3, tracked=old))
+    assert auto.source == "sensorless" and auto.valid
+    forced = Estimator.from_scene(scene, mode="fused").update(Sample(now, 0, 0.3, tracked=old))
+    assert forced.converged and not forced.valid and "no fresh tracked angles" in forced.message
+
+
+def test_bad_inputs_are_never_valid(scene):
+    est = Estimator.from_scene(scene)
+    e = est.update(Sample(0, 0, math.nan))
+    assert not e.converged and not e.valid and "not finite" in e.message
+    e = est.update(Sample(0, 0, 0.3, status=1))  # INA219 fault
+    assert e.converged and not e.valid and "status" in e.message
+    e = est.update(Sample(0, 0, 0.3, status=2))  # load cell stale only: the torque is fine
+    assert e.valid
+
+
+def test_not_converged_is_reported_as_such(scene):
+    est = Estimator.from_scene(scene, max_iter=1)
+    e = est.update(Sample(0, 0, 0.4944))
+    assert not e.converged and not e.valid and e.message != "converged"
+
+
+def test_bad_options(scene):
+    with pytest.raises(FremError, match="fidelity"):
+        Estimator.from_scene(scene, fidelity="exact")
+    with pytest.raises(FremError, match="mode"):
+        Estimator.from_scene(scene, mode="magic")
+    with pytest.raises(FremError, match="torque_sigma"):
+        Estimator.from_scene(scene, torque_sigma=0.0)
+
+
+def test_motor_torque_loads_are_replaced_and_applied_loads_kept():
+    chain = Chain.paper()
+    f = FixedForce(8, 0.01, (0.0, -0.5))
+    est = Estimator(chain, [MotorTorque(1.0), f, PlaneContact(5, 0.005, (0.048, 0.05))])
+    e = est.update(Sample(0, 0, 0.05))
+    direct = StaticProblem(chain, [MotorTorque(0.05), f]).solve()
+    assert not e.in_contact
+    np.testing.assert_allclose(e.joint_angles, direct.theta, atol=1e-10)
+
+
+def test_first_order_settles_on_the_quasi_static_state(scene):
+    """Long-time limit of the first-order model = the quasi-static solution (penalty contact)."""
+    est = Estimator.from_scene(scene, fidelity="first_order", uncertainty=False,
+                               dynamics_options={"penalty_stiffness": 1e6})
+    qs = Estimator.from_scene(scene).update(Sample(0, 0, 0.3))
+    e = None
+    for i in range(40):  # 0.05 s steps over 2 s >> c/k ~ 0.1 s
+        e = est.update(Sample(i * 50_000_000, i, 0.3 if i else 0.0))
+    assert e.converged and e.fidelity == "first_order" and e.source == "sensorless"
+    np.testing.assert_allclose(e.joint_angles, qs.joint_angles, atol=2e-3)
+    assert e.contact_force_magnitude == pytest.approx(qs.contact_force_magnitude, rel=0.01)
+
+
+def test_estimate_has_every_model_estimate_field():
+    from pathlib import Path
+
+    msg = Path(__file__).resolve().parents[2] / "src/finray_interfaces/msg/ModelEstimate.msg"
+    names = []
+    for line in msg.read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line and "=" not in line:
+            names.append(line.split()[1])
+    fields = set(Estimate.__dataclass_fields__)
+    for name in names:
+        if name == "header":
+            assert {"stamp_ns", "frame_id"} <= fields
+        else:
+            assert name in fields, name
+
+
+def test_first_order_refuses_an_ill_posed_scene():
+    """The tomato may touch link 8, whose joint has k = c = 0 (eq. 19): no first-order model."""
+    with pytest.raises(FremError, match="ill-posed.*joint\\(s\\) \\[8\\]"):
+        Estimator.from_scene(load_scene("tomato"), fidelity="first_order")
+
+
+def test_dynamic_start_reports_the_rigid_contact_force(scene):
+    est = Estimator.from_scene(scene, fidelity="full_dynamics", uncertainty=False)
+    e = est.update(Sample(0, 0, 0.4))
+    static = StaticProblem(scene.chain, scene.contacts).solve(0.4)
+    assert e.converged and "started" in e.message
+    assert e.contact_force_magnitude == pytest.approx(float(static.multipliers[0]), rel=1e-9)
+
+
+def test_a_held_frame_is_fused_once_in_auto_mode(scene):
+    """The live node hands the latest 60 fps frame to every 1 kHz sample: fuse it once."""
+    truth = StaticProblem(scene.chain, scene.contacts).solve(0.3)
+    f1, f2 = TrackedAngles(0, truth.theta), TrackedAngles(16_000_000, truth.theta)
+    auto = Estimator.from_scene(scene)
+    got = [auto.update(Sample(t, k, 0.3, tracked=f)).source
+           for k, (t, f) in enumerate([(0, f1), (1_000_000, f1), (2_000_000, f1), (16_500_000, f2)])]
+    assert got == ["fused", "sensorless", "sensorless", "fused"]
+    held = auto.update(Sample(17_000_000, 9, 0.3, tracked=f2))
+    assert held.source == "sensorless" and held.tracker_residual_rms < 1e-8  # still compared
+    forced = Estimator.from_scene(scene, mode="fused")
+    assert [forced.update(Sample(t, 0, 0.3, tracked=f1)).source for t in (0, 1_000_000)] == ["fused", "fused"]
