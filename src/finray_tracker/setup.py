@@ -13,7 +13,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    install_requires=["setuptools"],
+    install_requires=["setuptools", "numpy", "scipy", "opencv-python-headless", "PyYAML", "rosbags", "tqdm"],
     zip_safe=True,
     maintainer="finray developers",
     maintainer_email="finray@example.org",
@@ -24,6 +24,7 @@ setup(
             'tracker_node = finray_tracker.tracker_node:main',
             'finray-track = finray_tracker.offline:main',
             'finray-camera-calibrate = finray_tracker.calibrate:main',
+            'virtual_camera_node = finray_tracker.virtual_camera_node:main',
         ],
     },
 )
