@@ -54,6 +54,28 @@ class SuiteOptions:
     seed: int | None = None
 
 
+def config_file(name: str) -> Path:
+    """A file of finray_bringup/config: from the source tree, else the installed share directory."""
+    here = Path(__file__).resolve().parent.parent / "config" / name
+    if here.is_file():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        installed = Path(get_package_share_directory("finray_bringup")) / "config" / name
+    except (ImportError, LookupError):
+        installed = here
+    return installed
+
+
+def dds_environment() -> dict[str, str]:
+    """Environment for the children: the suite's Fast DDS profile unless the user set one."""
+    if "FASTRTPS_DEFAULT_PROFILES_FILE" in os.environ:
+        return {}
+    profile = config_file("fastdds.xml")
+    return {"FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)} if profile.is_file() else {}
+
+
 def _py(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
@@ -95,6 +117,9 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
     if opts.model:
         specs.append(ProcessSpec("model", _py("finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}"),
                                  log=logs / "model.log"))
+    env = dds_environment()
+    for spec in specs:
+        spec.env.update(env)
     return specs
 
 

@@ -7,11 +7,11 @@
 (`ros2 bag record -s mcap /finray/daq ...` works as well as the suite's own recorder.)
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from finray_bringup.bringup import SUITE_TOPICS
+from finray_bringup.bringup import SUITE_TOPICS, dds_environment
 
 
 def _nodes(context):
@@ -49,5 +49,6 @@ def generate_launch_description():
                               description="virtual, none, or a VideoCapture device index/path"),
         DeclareLaunchArgument("record", default_value="", description="bag directory to record to (empty: none)"),
         DeclareLaunchArgument("storage", default_value="sqlite3", description="sqlite3 or mcap"),
+        *[SetEnvironmentVariable(k, v) for k, v in dds_environment().items()],  # camera frames on SHM
         OpaqueFunction(function=_nodes),
     ])

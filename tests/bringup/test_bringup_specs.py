@@ -1,0 +1,65 @@
+"""The bring-up's process plan: who starts, in which order, wired to which port and scene."""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from finray_bringup.bringup import SUITE_TOPICS, SuiteOptions, config_file, main, suite_specs
+
+
+def _arg_after(argv: list[str], flag: str) -> str:
+    return argv[argv.index(flag) + 1]
+
+
+def test_simulated_suite_starts_recorder_first_and_wires_the_pty_to_the_driver(tmp_path, monkeypatch):
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    specs = suite_specs(SuiteOptions(record=tmp_path / "bag", storage="mcap", scene="tomato"), tmp_path)
+    names = [s.name for s in specs]
+    assert names == ["recorder", "sim_world", "driver", "tracker", "model"]
+    recorder, world, driver, tracker, model = specs
+    assert recorder.stop_last and not any(s.stop_last for s in specs[1:])
+    assert _arg_after(recorder.argv, "-s") == "mcap"
+    assert set(SUITE_TOPICS) <= set(recorder.argv)
+    port = _arg_after(world.argv, "--link")
+    assert f"port:={port}" in driver.argv
+    assert _arg_after(world.argv, "--scene") == "tomato" and "scene:=tomato" in model.argv
+    assert "--experiment" in world.argv and "--no-camera" not in world.argv
+    assert "source:=topic" in tracker.argv
+    for spec in specs:  # every node gets the shared-memory DDS profile for camera frames
+        assert Path(spec.env["FASTRTPS_DEFAULT_PROFILES_FILE"]).is_file()
+
+
+def test_real_rig_with_a_camera_device_and_no_recorder(tmp_path):
+    specs = suite_specs(SuiteOptions(rig="serial", port="/dev/ttyUSB3", camera="/dev/video2",
+                                     experiment=False), tmp_path)
+    assert [s.name for s in specs] == ["driver", "tracker", "model"]
+    assert "port:=/dev/ttyUSB3" in specs[0].argv
+    assert "source:=device" in specs[1].argv and "device:=/dev/video2" in specs[1].argv
+
+
+def test_user_dds_profile_is_respected(tmp_path, monkeypatch):
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/etc/my_profile.xml")
+    specs = suite_specs(SuiteOptions(camera="none", model=False), tmp_path)
+    assert [s.name for s in specs] == ["sim_world", "driver"]
+    assert "--no-camera" in specs[0].argv
+    assert all("FASTRTPS_DEFAULT_PROFILES_FILE" not in s.env for s in specs)
+
+
+def test_dds_profile_gives_shared_memory_a_segment_larger_than_a_camera_frame():
+    root = ET.parse(config_file("fastdds.xml")).getroot()
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    shm = [t for t in root.iterfind(".//f:transport_descriptor", ns) if t.findtext("f:type", namespaces=ns) == "SHM"]
+    assert shm and int(shm[0].findtext("f:segment_size", namespaces=ns)) > 640 * 480 * 3
+
+
+def test_existing_bag_is_not_overwritten_without_force(tmp_path, capsys):
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "keep.txt").write_text("precious")
+    assert main(["--record", str(bag), "--duration", "1"]) == 2
+    assert "use --force" in capsys.readouterr().err
+    assert (bag / "keep.txt").read_text() == "precious"
+    with pytest.raises(SystemExit):
+        main(["--rig", "bogus"])
