@@ -6,7 +6,11 @@
 - :mod:`.statics`: the equilibrium solver (Newton, line search, active set, continuation);
 - :mod:`.estimate`: inverse contact-force estimate from measured angles and motor torque;
 - :mod:`.identify`: stiffness/damping identification (eq. 20 generalised, Tables IV/V);
-- :mod:`.scene`: YAML scenes -> chain + loads + solver options; :mod:`.cli`: ``finray-frem``.
+- :mod:`.scene`: YAML scenes -> chain + loads + solver options; :mod:`.cli`: ``finray-frem``;
+- :mod:`.elastica`: the continuum reference; :mod:`.layouts`: rod -> chain ("paper", "hencky");
+- :mod:`.inertia`, :mod:`.dynamics`: link inertias, Newton-Euler and eq. 27 (eqs. 4-15, 21-27);
+- :mod:`.signals`, :mod:`.integrate`: motor-torque signals, stiff-safe time integration;
+- :mod:`.fidelity`: which model a scene needs (quasi-static / first-order / full, N, truncation).
 
 The names below are imported lazily, so ``import finray_model.frem.chain`` stays light (no numba).
 See docs/frem.md.
@@ -24,6 +28,13 @@ _EXPORTS = {
     "estimate": ["ForceEstimate", "estimate_contact_force", "locate_contact"],
     "identify": ["IdentificationData", "IdentificationResult", "identify"],
     "scene": ["Scene", "load_scene", "scene_from_mapping"],
+    "elastica": ["solve_reference", "ReferenceResult", "Rod"],
+    "layouts": ["discretise", "Discretisation"],
+    "inertia": ["LinkInertia", "FinRayGeometry"],
+    "dynamics": ["FingerDynamics", "RigidBody", "newton_euler"],
+    "signals": ["Constant", "Step", "Ramp", "Samples"],
+    "integrate": ["simulate", "DynamicsResult"],
+    "fidelity": ["select_fidelity", "select_elements", "FidelityChoice"],
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 

@@ -104,6 +104,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scene", help="scene YAML with a 'reference:' section")
     r.add_argument("--json", action="store_true", help="print the result as JSON")
 
+    f = sub.add_parser("fig14", help="plot the paper's Fig. 14 time responses (4, 6, 8, 10 N on link 5) to PNG",
+                       description="Simulate the finger's time response to a force step on link 5 (paper Fig. 14) "
+                                   "with the FREM dynamics (finray_model.frem.plots) and write a PNG.")
+    f.add_argument("output", nargs="?", default="fig14.png", help="PNG file to write (default fig14.png)")
+    f.add_argument("--forces", type=float, nargs="+", default=[4.0, 6.0, 8.0, 10.0], help="force steps [N]")
+    f.add_argument("--duration", type=float, default=1.0, help="simulated time [s]")
+    f.add_argument("--fidelity", default="auto", help="auto | quasi_static | first_order | full_dynamics")
+    f.add_argument("--dpi", type=int, default=150, help="image resolution")
+
     b = sub.add_parser("bench", help="run the benchmarks (speed vs error; solver speed)",
                        description="Run benchmarks/bench_statics.py (discretisation error vs solve time) and "
                                    "benchmarks/bench_solver_speed.py (cold/warm N=8 latency) from the source tree.")
@@ -230,6 +239,12 @@ def _repo_root(hint: str | None) -> Path:
     raise FremError("no benchmarks/ directory found (run from the repository, or give --root)")
 
 
+def _cmd_fig14(a) -> int:
+    from .plots import main as plots_main
+    return plots_main([a.output, "--forces", *map(str, a.forces), "--duration", str(a.duration),
+                       "--fidelity", a.fidelity, "--dpi", str(a.dpi)])
+
+
 def _cmd_bench(a) -> int:
     root = _repo_root(a.root)
     names = {"statics": ["bench_statics.py"], "speed": ["bench_solver_speed.py"],
@@ -259,7 +274,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = parser.parse_args(argv)
     try:
         return {"solve": _cmd_solve, "identify": _cmd_identify, "reference": _cmd_reference,
-                "bench": _cmd_bench}[a.command](a)
+                "fig14": _cmd_fig14, "bench": _cmd_bench}[a.command](a)
     except FremError as err:
         print(f"finray-frem {a.command}: error: {err}", file=sys.stderr)
         return 2
