@@ -140,7 +140,7 @@ def test_cli_bench_missing_script_is_reported(tmp_path, capsys):
 def test_every_cli_option_is_explained():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == {"solve", "identify", "reference", "bench"}
+    assert set(sub.choices) == {"solve", "identify", "reference", "fig14", "bench"}
     for name, sp in sub.choices.items():
         assert sp.description, name
         for action in sp._actions:
@@ -165,3 +165,10 @@ def test_cli_reference_runs_the_elastica(tmp_path, capsys):
     assert out["success"]
     # small load: the Euler-Bernoulli tip deflection P L^3 / 3 EI
     assert out["tip"][1] == pytest.approx(0.1 * 0.1 ** 3 / (3 * 0.01), rel=2e-3)
+
+
+def test_cli_fig14_writes_a_png(tmp_path, capsys):
+    out = tmp_path / "fig14.png"
+    assert main(["fig14", str(out), "--forces", "4", "10", "--duration", "0.2", "--dpi", "40"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["fig14", str(tmp_path / "bad.png"), "--duration", "-1"]) == 2
