@@ -17,8 +17,10 @@ def test_simulated_suite_starts_recorder_first_and_wires_the_pty_to_the_driver(t
     monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
     specs = suite_specs(SuiteOptions(record=tmp_path / "bag", storage="mcap", scene="tomato"), tmp_path)
     names = [s.name for s in specs]
-    assert names == ["recorder", "sim_world", "driver", "tracker", "model"]
-    recorder, world, driver, tracker, model = specs
+    # consumers start first and stop last; the board's stream starts last and stops first
+    assert names == ["recorder", "model", "tracker", "driver", "sim_world"]
+    recorder, model, tracker, driver, world = specs
+    assert driver.settle > 0  # discovery before the first sample
     assert recorder.stop_last and not any(s.stop_last for s in specs[1:])
     assert _arg_after(recorder.argv, "-s") == "mcap"
     assert set(SUITE_TOPICS) <= set(recorder.argv)
@@ -34,16 +36,16 @@ def test_simulated_suite_starts_recorder_first_and_wires_the_pty_to_the_driver(t
 def test_real_rig_with_a_camera_device_and_no_recorder(tmp_path):
     specs = suite_specs(SuiteOptions(rig="serial", port="/dev/ttyUSB3", camera="/dev/video2",
                                      experiment=False), tmp_path)
-    assert [s.name for s in specs] == ["driver", "tracker", "model"]
-    assert "port:=/dev/ttyUSB3" in specs[0].argv
+    assert [s.name for s in specs] == ["model", "tracker", "driver"]
+    assert "port:=/dev/ttyUSB3" in specs[2].argv
     assert "source:=device" in specs[1].argv and "device:=/dev/video2" in specs[1].argv
 
 
 def test_user_dds_profile_is_respected(tmp_path, monkeypatch):
     monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/etc/my_profile.xml")
     specs = suite_specs(SuiteOptions(camera="none", model=False), tmp_path)
-    assert [s.name for s in specs] == ["sim_world", "driver"]
-    assert "--no-camera" in specs[0].argv
+    assert [s.name for s in specs] == ["driver", "sim_world"]
+    assert "--no-camera" in specs[1].argv
     assert all("FASTRTPS_DEFAULT_PROFILES_FILE" not in s.env for s in specs)
 
 

@@ -34,6 +34,9 @@ SUITE_TOPICS = [
     "/diagnostics",
 ]
 IMAGE_TOPICS = ["/finray/camera/image_raw", "/finray/camera/camera_info"]
+#: Seconds between the driver's start and the simulated board's first sample: DDS discovery on a
+#: loaded 2-core machine took up to ~1.5 s to match a new publisher with running subscribers.
+DISCOVERY_SETTLE = 2.0
 
 
 @dataclass
@@ -90,21 +93,13 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
             "recorder", _py("finray_model.recorder", "-o", str(opts.record), "-s", opts.storage, *topics),
             stop_last=True, log=logs / "recorder.log",
             ready=lambda: _log_has(logs / "recorder.log", "recording to")))
-    if opts.rig == "sim":
-        port = str(run_dir / "tty")
-        world = ["--link", port, "--scene", opts.scene]
-        if opts.experiment:
-            world.append("--experiment")
-        if opts.camera != "virtual":
-            world.append("--no-camera")
-        if opts.seed is not None:
-            world += ["--seed", str(opts.seed)]
-        specs.append(ProcessSpec("sim_world", _py("finray_bringup.sim_world", *world), log=logs / "sim_world.log",
-                                 ready=lambda: os.path.exists(port)))
-    else:
-        port = opts.port or "/dev/ttyACM0"
-    specs.append(ProcessSpec("driver", _py("finray_driver.driver_node", "--ros-args", "-p", f"port:={port}"),
-                             log=logs / "driver.log"))
+    # Start order: consumers first (so they are subscribed when data flows), producers last; the
+    # supervisor stops in reverse order, so the board and camera stop first and the model and the
+    # tracker still process what is in flight before the recorder closes the bag.
+    if opts.model:
+        specs.append(ProcessSpec("model", _py("finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}"),
+                                 log=logs / "model.log", ready_timeout=120.0,
+                                 ready=lambda: _log_has(logs / "model.log", "ready: one estimate per")))
     if opts.tracker and opts.camera != "none":
         if opts.camera == "virtual":
             source = ["-p", "source:=topic"]
@@ -114,9 +109,24 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
             source = ["-p", "source:=device", "-p", f"device:={opts.camera}"]
         specs.append(ProcessSpec("tracker", _py("finray_tracker.tracker_node", "--ros-args", *source),
                                  log=logs / "tracker.log"))
-    if opts.model:
-        specs.append(ProcessSpec("model", _py("finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}"),
-                                 log=logs / "model.log"))
+    # The driver starts before the simulated board's pty exists (it retries the port), so DDS
+    # discovery matches its publishers with the model and the recorder before the first sample;
+    # on the real board the bootloader's reset after opening the port gives the same time.
+    port = str(run_dir / "tty") if opts.rig == "sim" else (opts.port or "/dev/ttyACM0")
+    specs.append(ProcessSpec("driver", _py("finray_driver.driver_node", "--ros-args", "-p", f"port:={port}"),
+                             log=logs / "driver.log", ready_timeout=60.0,
+                             ready=lambda: _log_has(logs / "driver.log", "reading "),
+                             settle=DISCOVERY_SETTLE if opts.rig == "sim" else 0.0))
+    if opts.rig == "sim":
+        world = ["--link", port, "--scene", opts.scene]
+        if opts.experiment:
+            world.append("--experiment")
+        if opts.camera != "virtual":
+            world.append("--no-camera")
+        if opts.seed is not None:
+            world += ["--seed", str(opts.seed)]
+        specs.append(ProcessSpec("sim_world", _py("finray_bringup.sim_world", *world), log=logs / "sim_world.log",
+                                 ready_timeout=120.0, ready=lambda: os.path.exists(port)))
     env = dds_environment()
     for spec in specs:
         spec.env.update(env)

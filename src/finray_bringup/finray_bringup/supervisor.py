@@ -43,6 +43,8 @@ class ProcessSpec:
         ready: optional predicate polled after start; the next child starts once it is true.
         ready_timeout: seconds to wait for ``ready``.
         log: file the child's stdout and stderr go to (None: inherit the supervisor's).
+        settle: seconds to wait after the child is ready before the next one starts (e.g. for
+            DDS discovery to match its publishers with the subscribers already running).
     """
 
     name: str
@@ -53,6 +55,7 @@ class ProcessSpec:
     ready: Callable[[], bool] | None = None
     ready_timeout: float = 20.0
     log: Path | None = None
+    settle: float = 0.0
 
 
 @dataclass
@@ -97,7 +100,8 @@ class Supervisor:
                     break
                 time.sleep(0.05)
         except SupervisorError as err:
-            self._stop_reason = f"start-up failed: {err}"
+            if self._stop_reason is None:  # else: a Ctrl-C during start-up, a normal stop
+                self._stop_reason = f"start-up failed: {err}"
         finally:
             self._log(f"stopping: {self._stop_reason or 'interrupted'}")
             self.stop()
@@ -132,6 +136,8 @@ class Supervisor:
             self._log(f"started {spec.name} (pid {proc.pid})")
             if spec.ready is not None:
                 self._wait_ready(spec, proc)
+            if spec.settle > 0:
+                self._sleep(spec.settle)
 
     def dead_required(self) -> str | None:
         for spec in self.specs:
@@ -171,6 +177,13 @@ class Supervisor:
             time.sleep(0.05)
         raise SupervisorError(f"'{spec.name}' not ready after {spec.ready_timeout:g} s"
                               + (f" (log: {spec.log})" if spec.log else ""))
+
+    def _sleep(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if self._stop_reason is not None:
+                raise SupervisorError("interrupted during start-up")
+            time.sleep(0.05)
 
     def _stop_one(self, name: str) -> None:
         proc = self._procs[name]

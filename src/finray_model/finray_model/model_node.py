@@ -1,55 +1,121 @@
 """Live FREM model node: one estimate per DAQ sample (thin ROS shell over finray_model.estimator).
 
 Subscribes:
-  /finray/daq (finray_interfaces/DaqSample, sensor QoS): motor torque (+ load cell for residuals)
-  /finray/tracker/joint_states (sensor_msgs/JointState, sensor QoS): tracked link angles, optional
+  /finray/daq (finray_interfaces/DaqSample, sensor QoS with a queue of ``input_queue_depth``):
+      motor torque (+ the load-cell force for the residual, when the scene has a load cell)
+  /finray/tracker/joint_states (sensor_msgs/JointState, sensor QoS): tracked link angles, when the
+      scene lists them as an input (or fused mode is forced) and ``use_tracker`` is true
 Publishes, per DAQ sample:
   /finray/model/estimate (finray_interfaces/ModelEstimate)
   /finray/model/joint_states (sensor_msgs/JointState): predicted relative link angles joint_1..N
   /finray/model/contact_wrench (geometry_msgs/WrenchStamped): estimated contact force
   /diagnostics (diagnostic_msgs/DiagnosticArray), every ``diagnostics_period`` seconds
 
-The scene (YAML) chooses the model; what was chosen and why is logged at start-up.
+The scene (YAML) chooses the model (finray_model.live); what was chosen and why is logged at
+start-up.  The three output messages are allocated once and refilled per sample (the same fields
+as finray_model.convert's estimate_to_fields / joint_state_fields / wrench_fields, without the
+per-sample dicts and message construction), and only to topics with subscribers: at 1 kHz the
+callback is the budget.  The default executor is rclpy's C++ EventsExecutor (about half the CPU
+of the SingleThreadedExecutor per sample: benchmarks/results/model_node.md), spun with spin_once.
 """
 from __future__ import annotations
 
+import copy
+import gc
+import signal
 import sys
+from array import array
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from finray_interfaces.msg import DaqSample, ModelEstimate
-from finray_model.convert import (estimate_to_fields, fill_message, joint_state_fields, sample_from_daq,
-                                  tracked_from_joint_state, wrench_fields)
+from finray_model.convert import joint_names, sample_from_daq, tracked_from_joint_state
+from finray_model.frem.loads import FremError
 from finray_model.health import EstimatorHealth
-from finray_model.live import build_live_model
+from finray_model.live import build_live_model, contact_moment
 
+#: Logged once the node is subscribed and publishing (the bring-up waits for it).
+READY_MESSAGE = "ready: one estimate per /finray/daq sample"
 _LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
+
+
+class OutputMessages:
+    """ModelEstimate, JointState and WrenchStamped allocated once and refilled from an Estimate.
+
+    Field for field what ``convert.estimate_to_fields``, ``joint_state_fields`` and
+    ``wrench_fields`` give (tested equal); rclpy serialises on publish, so reuse is safe.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.estimate = ModelEstimate()
+        self.joints = JointState(name=joint_names(n))
+        self.wrench = WrenchStamped()
+        self._headers = (self.estimate.header, self.joints.header, self.wrench.header)
+
+    def fill(self, est) -> None:
+        """Copy one estimate (finray_model.estimator.Estimate) into the three messages."""
+        sec, nsec = divmod(int(est.stamp_ns), 1_000_000_000)
+        for h in self._headers:
+            h.stamp.sec, h.stamp.nanosec, h.frame_id = sec, nsec, est.frame_id
+        m = self.estimate
+        m.input_seq = int(est.input_seq) & 0xFFFFFFFF
+        m.scene, m.fidelity, m.source, m.layout = est.scene, est.fidelity, est.source, est.layout
+        m.num_elements = int(est.num_elements)
+        angles = array("d", est.joint_angles)
+        m.joint_angles = angles
+        m.motor_torque = float(est.motor_torque)
+        f, p, tip = est.contact_force, est.contact_point, est.fingertip
+        m.contact_force.x, m.contact_force.y = float(f[0]), float(f[1])
+        m.contact_point.x, m.contact_point.y = float(p[0]), float(p[1])
+        m.fingertip.x, m.fingertip.y = float(tip[0]), float(tip[1])
+        m.contact_force_sigma = float(est.contact_force_sigma)
+        m.contact_link = int(est.contact_link)
+        m.contact_offset = float(est.contact_offset)
+        m.in_contact, m.converged, m.valid = bool(est.in_contact), bool(est.converged), bool(est.valid)
+        m.residual_norm, m.iterations = float(est.residual_norm), int(est.iterations)
+        m.solve_time = float(est.solve_time)
+        m.load_cell_residual = float(est.load_cell_residual)
+        m.tracker_residual_rms = float(est.tracker_residual_rms)
+        if len(self.joints.name) != len(angles):
+            self.joints.name = joint_names(len(angles))
+        self.joints.position = angles
+        w = self.wrench.wrench
+        w.force.x, w.force.y = m.contact_force.x, m.contact_force.y
+        w.torque.z = contact_moment(est)
 
 
 class ModelNode(Node):
     """Wires parameters, topics and timers to the estimator; no arithmetic of its own."""
 
-    def __init__(self) -> None:
-        super().__init__("finray_model")
+    def __init__(self, **kwargs) -> None:
+        super().__init__("finray_model", **kwargs)
         p = self.declare_parameter
         p("scene", "load_cell_test", ParameterDescriptor(
             description="scene YAML path, or the name of a scene shipped in finray_model/config/scenes"))
         p("fidelity", "auto", ParameterDescriptor(
             description="auto (chosen from the scene) | quasi_static | first_order | full_dynamics"))
         p("mode", "auto", ParameterDescriptor(
-            description="auto (fuse tracked angles when fresh) | sensorless | fused"))
+            description="auto (from the scene's inputs: fuse fresh tracked angles if they are one) | sensorless "
+                        "| fused"))
         p("use_tracker", True, ParameterDescriptor(description="subscribe to the tracker's link angles"))
         p("max_tracker_age", 0.05, ParameterDescriptor(
             description="tracked angles older than this are not fused [s]"))
         p("frame_id", "finray_base", ParameterDescriptor(description="frame of the published estimates"))
         p("diagnostics_period", 1.0, ParameterDescriptor(description="period of /diagnostics [s]"))
+        p("input_queue_depth", 100, ParameterDescriptor(
+            description="queue of the /finray/daq subscription (sensor-data QoS otherwise) [samples]: at 1 kHz "
+                        "the default 5 drops samples after any stall longer than 5 ms"))
+        p("executor", "events", ParameterDescriptor(
+            description="events (rclpy's C++ EventsExecutor: the 1 kHz budget) | single_threaded"))
         get = lambda name: self.get_parameter(name).value  # noqa: E731
 
         live = build_live_model(get("scene"), fidelity=get("fidelity"), mode=get("mode"),
@@ -59,27 +125,39 @@ class ModelNode(Node):
             self.get_logger().info(line)
         self.health = EstimatorHealth()
         self._tracked = None
+        self._use_load_cell = live.use_load_cell
+        self.messages = OutputMessages(self.estimator.chain.n)
 
         self.pub_estimate = self.create_publisher(ModelEstimate, "/finray/model/estimate", qos_profile_sensor_data)
         self.pub_joints = self.create_publisher(JointState, "/finray/model/joint_states", qos_profile_sensor_data)
         self.pub_wrench = self.create_publisher(WrenchStamped, "/finray/model/contact_wrench",
                                                 qos_profile_sensor_data)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(DaqSample, "/finray/daq", self.on_daq, qos_profile_sensor_data)
-        if get("use_tracker"):
+        daq_qos = copy.copy(qos_profile_sensor_data)
+        daq_qos.depth = get("input_queue_depth")
+        self.create_subscription(DaqSample, "/finray/daq", self.on_daq, daq_qos)
+        if get("use_tracker") and live.use_tracker:
             self.create_subscription(JointState, "/finray/tracker/joint_states", self.on_tracked,
                                      qos_profile_sensor_data)
         self.create_timer(get("diagnostics_period"), self.publish_diagnostics)
+        self.get_logger().info(READY_MESSAGE)
 
     def on_tracked(self, msg: JointState) -> None:
         self._tracked = tracked_from_joint_state(msg, self.estimator.chain.n)
 
     def on_daq(self, msg: DaqSample) -> None:
-        est = self.estimator.update(sample_from_daq(msg, tracked=self._tracked))
-        self.pub_estimate.publish(fill_message(ModelEstimate(), estimate_to_fields(est)))
-        self.pub_joints.publish(fill_message(JointState(), joint_state_fields(est)))
-        self.pub_wrench.publish(fill_message(WrenchStamped(), wrench_fields(est)))
+        est = self.estimator.update(sample_from_daq(msg, tracked=self._tracked, use_load_cell=self._use_load_cell))
+        self.messages.fill(est)
+        self.publish_messages()
         self.health.add(est)
+
+    def publish_messages(self) -> None:
+        """Publish the current estimate, predicted link angles and contact wrench (to topics
+        that have subscribers: an unread topic costs a serialisation per sample)."""
+        for pub, msg in ((self.pub_estimate, self.messages.estimate), (self.pub_joints, self.messages.joints),
+                         (self.pub_wrench, self.messages.wrench)):
+            if pub.get_subscription_count():
+                pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
         s = self.health.summary()
@@ -102,15 +180,37 @@ class ModelNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    """Run the node until SIGINT/SIGTERM (exit 0), an external shutdown (1) or a bad scene (2).
+
+    The signals only set a flag the spin loop checks (every 0.1 s at most): a KeyboardInterrupt
+    raised inside a callback that the C++ EventsExecutor is running would abort the process.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
     try:
         node = ModelNode()
-    except Exception as err:  # a bad scene: say what is wrong, not a traceback
+    except FremError as err:  # a bad scene: say what is wrong, not a traceback
         print(f"model_node: error: {err}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    except KeyboardInterrupt:
+        rclpy.try_shutdown()
+        return 0
+    gc.collect()
+    gc.freeze()  # the start-up objects (scene, numba, rclpy) leave the collector's generations: shorter pauses
     try:
-        rclpy.spin(node)
+        kind = node.get_parameter("executor").value
+        if kind not in ("events", "single_threaded"):
+            print(f"model_node: error: executor must be 'events' or 'single_threaded', got {kind!r}", file=sys.stderr)
+            return 2
+        executor = EventsExecutor() if kind == "events" else SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():  # spin_once: rclpy 7.1's EventsExecutor.spin() busy-loops
+            executor.spin_once(timeout_sec=0.1)
+        if not stop:
+            return 1
     except KeyboardInterrupt:
         pass
     except ExternalShutdownException:

@@ -14,3 +14,13 @@ motor_torque: 0.4944
 contacts:
   - {type: plane, link: 5, offset: 0.005, point: [0.048, 0.0], normal: [0.0, -1.0]}
 solver: {rtol: 1.0e-10, atol: 1.0e-12, gap_tol: 1.0e-12, max_iter: 100}
+# What the live model node must serve (finray_model.live): the paper's test is slow (quasi-static,
+# "low-speed experimental tests"): the torque ramps over several seconds and holds.  1 mm at the
+# tip is ~5 % of its 21.8 mm deflection at 0.4944 N m, the FREM's own deviation from the
+# experiment (Table VI: up to 2.2 % in the angles).  Link angles come from the tracker (Table IV).
+experiment:
+  inputs: [motor_torque, load_cell, tracked_angles]
+  accuracy: {tip_position: 1.0e-3}      # [m]
+  sample_rate: 1000                     # DAQ rate [Hz]
+  bandwidth: 0.05                       # [Hz]: input time scale 3.2 s (ramps of several seconds)
+  contact_stiffness: 1.0e5              # load cell and its mount [N/m] (dynamic models only)

@@ -12,3 +12,11 @@ motor_torque: 0.3
 contacts:
   - {type: sphere, center: [0.077, 0.032], radius: 0.030, side: 1}
 solver: {rtol: 1.0e-10, gap_tol: 1.0e-12}
+# What the live model node must serve (finray_model.live): a slow grasp; no load cell touches the
+# finger; link angles come from the tracker.  0.5 mm at the tip is ~5 % of its 9.5 mm deflection.
+experiment:
+  inputs: [motor_torque, tracked_angles]
+  accuracy: {tip_position: 0.5e-3}      # [m]
+  sample_rate: 1000                     # DAQ rate [Hz]
+  bandwidth: 0.05                       # [Hz]: input time scale 3.2 s
+  contact_stiffness: 2.0e3              # a ripe tomato's skin, roughly [N/m] (dynamic models only)

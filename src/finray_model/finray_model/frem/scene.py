@@ -27,11 +27,26 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
     solver: {rtol: 1e-10, atol: 1e-12, gap_tol: 1e-12, max_iter: 100, max_step: 0.5,
              continuation: auto, branch: follow}
     reference: {...}                 # optional continuum reference (frem.elastica) for this scene
+    experiment:                      # optional: what the live model node must serve (finray_model.live)
+      inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all three)
+      accuracy: {tip_position: 1.0e-3}   # wanted tip-position accuracy [m], or {relative: 0.05}
+                                         #   (of the tip deflection at motor_torque); default relative 0.05
+      sample_rate: 1000              # input (DAQ) sample rate [Hz]; the output resolution
+      bandwidth: 0.05                # [Hz] fastest significant content of the inputs; omitted: the
+                                     #   inputs are taken as quasi-static (slow against every mode)
+      contact_stiffness: 1.0e5       # [N/m] penalty stiffness of the contacts in the dynamic models
+      layouts: [paper, hencky]       # chain.rod without num_elements: layouts the builder may use
+      max_elements: 64               # chain.rod without num_elements: largest N the builder may use
+
+A ``chain.rod`` chain knows its layout (``Scene.layout``) and how much of the motor torque reaches
+joint 1 (``Scene.motor_gain``: the paper layout lumps a compliant base in series with the first
+element, frem.layouts); the scene's ``motor_torque`` is applied times that gain.
 
 Errors are :class:`~finray_model.frem.loads.FremError` naming the file and the offending key.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -44,8 +59,8 @@ from .loads import (Contact, FixedForce, FollowerForce, FremError, JointTorque, 
                     PlaneContact, PointContact, SphereContact)
 from .statics import EquilibriumResult, StaticProblem
 
-__all__ = ["Scene", "load_scene", "scene_from_mapping", "chain_from_mapping", "write_calibration",
-           "SCENE_DIR", "locate_arclength"]
+__all__ = ["Scene", "Experiment", "load_scene", "scene_from_mapping", "chain_from_mapping", "write_calibration",
+           "SCENE_DIR", "locate_arclength", "scene_path", "INPUTS"]
 
 
 
@@ -68,9 +83,56 @@ _SOLVER_KEYS = {"rtol", "atol", "gap_tol", "max_iter", "max_step", "max_active_s
 _SOLVE_KEYS = {"continuation", "branch", "initial_steps", "min_step"}
 
 
+#: Inputs an experiment may provide (``experiment.inputs``).
+INPUTS = ("motor_torque", "load_cell", "tracked_angles")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The ``experiment:`` section: what a live model must serve (see the module docstring).
+
+    Attributes:
+        inputs: the inputs that exist (subset of :data:`INPUTS`).
+        tip_tolerance: wanted tip-position accuracy [m] (None: given as relative).
+        relative_tolerance: wanted accuracy relative to the tip deflection (None: given in m).
+        sample_rate: input sample rate [Hz].
+        bandwidth: fastest significant input frequency [Hz]; None = quasi-static inputs.
+        contact_stiffness: penalty stiffness of the contacts in the dynamic models [N/m].
+        layouts: layouts the builder may choose for a ``chain.rod`` chain.
+        max_elements: largest N the builder may choose for a ``chain.rod`` chain.
+        given: False when the scene has no ``experiment:`` section (these are the defaults).
+    """
+
+    inputs: tuple[str, ...] = INPUTS
+    tip_tolerance: float | None = None
+    relative_tolerance: float | None = 0.05
+    sample_rate: float = 1000.0
+    bandwidth: float | None = None
+    contact_stiffness: float = 1e5
+    layouts: tuple[str, ...] = ("paper", "hencky")
+    max_elements: int = 64
+    given: bool = False
+
+    @property
+    def input_timescale(self) -> float:
+        """Time scale of the inputs, 1/(2 pi bandwidth) [s] (inf for quasi-static inputs)."""
+        return math.inf if not self.bandwidth else 1.0 / (2.0 * math.pi * self.bandwidth)
+
+    @property
+    def resolution(self) -> float:
+        """Output resolution: the sample period [s]."""
+        return 1.0 / self.sample_rate
+
+
 @dataclass
 class Scene:
-    """A scene: the chain, its loads and contacts, the motor torque and solver options."""
+    """A scene: the chain, its loads and contacts, the motor torque and solver options.
+
+    ``layout`` and ``motor_gain`` describe a chain discretised from a rod (``chain.rod``): the
+    generalised torque on joint 1 is ``motor_gain`` times the motor torque (1 for a chain given
+    by its elements).  ``experiment`` is the optional ``experiment:`` section, ``spec`` the
+    mapping the scene was read from.
+    """
 
     name: str
     chain: Chain
@@ -82,16 +144,24 @@ class Scene:
     description: str = ""
     reference: Mapping | None = None
     source: Path | None = None
+    layout: str = "paper"
+    motor_gain: float = 1.0
+    experiment: Experiment | None = None
+    spec: Mapping | None = None
 
     def problem(self) -> StaticProblem:
         """The packed static problem (build once, solve many times)."""
-        return StaticProblem(self.chain, [MotorTorque(self.motor_torque), *self.loads, *self.contacts],
-                             **self.solver)
+        return StaticProblem(self.chain, [MotorTorque(self.motor_torque * self.motor_gain), *self.loads,
+                                          *self.contacts], **self.solver)
 
     def solve(self, motor_torque: float | None = None, **kwargs) -> EquilibriumResult:
-        """Solve the scene (``kwargs`` override the scene's solve options)."""
+        """Solve the scene (``kwargs`` override the scene's solve options).
+
+        ``motor_torque`` [N m] replaces the scene's (it reaches joint 1 times ``motor_gain``).
+        """
         opts = {**self.solve_options, **kwargs}
-        return self.problem().solve(motor_torque, **opts)
+        tau = None if motor_torque is None else float(motor_torque) * self.motor_gain
+        return self.problem().solve(tau, **opts)
 
 
 def _where(ctx: str) -> str:
@@ -130,6 +200,11 @@ def _law(spec, n: int, name: str, first: str, ctx: str) -> np.ndarray:
 
 def chain_from_mapping(spec: Mapping, base_dir: Path | None = None, ctx: str = "chain") -> Chain:
     """A :class:`Chain` from a scene's ``chain`` section (see the module docstring)."""
+    return _chain_layout_gain(spec, base_dir, ctx)[0]
+
+
+def _chain_layout_gain(spec: Mapping, base_dir: Path | None = None, ctx: str = "chain") -> tuple[Chain, str, float]:
+    """The chain, its layout and the motor gain on joint 1 (``chain.rod``: from frem.layouts)."""
     if spec is None:
         spec = {"preset": "paper"}
     if not isinstance(spec, Mapping):
@@ -140,11 +215,12 @@ def chain_from_mapping(spec: Mapping, base_dir: Path | None = None, ctx: str = "
             if base_dir is not None and not path.is_absolute():
                 path = base_dir / path
             data = _read_yaml(path)
-            if "chain" not in data:
+            if not isinstance(data, Mapping) or "chain" not in data:
                 raise FremError(f"calibration file {path} has no 'chain' section")
-            return chain_from_mapping(data["chain"], path.parent, f"{path}: chain")
+            return _chain_layout_gain(data["chain"], path.parent, f"{path}: chain")
         if "rod" in spec:
-            return _discretised(spec, ctx).chain
+            disc = _discretised(spec, ctx)
+            return disc.chain, disc.layout, disc.motor_gain
         if "lengths" in spec:
             lengths = np.asarray(spec["lengths"], dtype=float).reshape(-1)
         elif spec.get("preset", "paper") == "paper":
@@ -154,11 +230,11 @@ def chain_from_mapping(spec: Mapping, base_dir: Path | None = None, ctx: str = "
         n = lengths.size
         k = _law(spec.get("stiffness", {"law": "parabolic", "k1": 0.897}), n, "stiffness", "k1", ctx)
         c = _law(spec.get("damping"), n, "damping", "c1", ctx)
-        return Chain(lengths, k, c, base_offset=_num(spec, "base_offset", ctx, 0.0))
+        return Chain(lengths, k, c, base_offset=_num(spec, "base_offset", ctx, 0.0)), "paper", 1.0
     except ChainError as err:
         raise FremError(f"{err}{_where(ctx)}") from None
-    except (TypeError, ValueError) as err:
-        raise FremError(f"malformed chain section: {err}{_where(ctx)}") from None
+    except (TypeError, ValueError, KeyError) as err:
+        raise FremError(f"malformed chain section: {err!s}{_where(ctx)}") from None
 
 
 def _discretised(spec: Mapping, ctx: str):
@@ -168,10 +244,23 @@ def _discretised(spec: Mapping, ctx: str):
         from . import layouts
     except ImportError as err:  # pragma: no cover - depends on the accuracy engineer's modules
         raise FremError(f"chain.rod needs finray_model.frem.layouts/elastica: {err}") from None
-    rd = spec["rod"]
-    rod = el.Rod.uniform(rd["length"], rd["ei"]) if "ei" in rd else el.Rod.parabolic(rd["length"], rd["ei0"], rd["apex"])
-    base = el.Base(**dict(spec.get("base", {}) or {}))
+    rod, base = rod_and_base(spec, ctx)
     return layouts.discretise(rod, int(spec.get("num_elements", 8)), spec.get("layout", "paper"), base)
+
+
+def rod_and_base(spec: Mapping, ctx: str = "chain"):
+    """The continuum rod and base (frem.elastica ``Rod``, ``Base``) of a ``chain.rod`` section."""
+    from . import elastica as el
+
+    rd = spec["rod"]
+    if not isinstance(rd, Mapping) or "length" not in rd or not ("ei" in rd or {"ei0", "apex"} <= set(rd)):
+        raise FremError(f"chain.rod needs 'length' and 'ei', or 'length', 'ei0' and 'apex'{_where(ctx)}")
+    rod = (el.Rod.uniform(rd["length"], rd["ei"]) if "ei" in rd
+           else el.Rod.parabolic(rd["length"], rd["ei0"], rd["apex"]))
+    base_spec = spec.get("base", {}) or {}
+    if not isinstance(base_spec, Mapping) or set(base_spec) - {"stiffness", "motor_torque", "angle"}:
+        raise FremError(f"chain.base takes stiffness, motor_torque and angle{_where(ctx)}")
+    return rod, el.Base(**dict(base_spec))
 
 
 def locate_arclength(chain: Chain, s: float) -> tuple[int, float]:
@@ -223,11 +312,12 @@ def scene_from_mapping(data: Mapping, base_dir: Path | None = None, source: Path
     where = str(source) if source else "scene"
     if not isinstance(data, Mapping):
         raise FremError(f"{where}: a scene must be a mapping, got {type(data).__name__}")
-    known = {"name", "description", "chain", "motor_torque", "loads", "contacts", "solver", "reference"}
+    known = {"name", "description", "chain", "motor_torque", "loads", "contacts", "solver", "reference", "experiment"}
     unknown = set(data) - known
     if unknown:
         raise FremError(f"{where}: unknown top-level keys {sorted(unknown)} (known: {sorted(known)})")
-    chain = chain_from_mapping(data.get("chain"), base_dir, f"{where}: chain")
+    chain, layout, gain = _chain_layout_gain(data.get("chain"), base_dir, f"{where}: chain")
+    experiment = _experiment(data.get("experiment"), f"{where}: experiment") if "experiment" in data else None
     loads, contacts = [], []
     try:
         for i, d in enumerate(data.get("loads") or []):
@@ -247,7 +337,7 @@ def scene_from_mapping(data: Mapping, base_dir: Path | None = None, source: Path
             sopts["continuation"].lower(), sopts["continuation"])
     scene = Scene(str(data.get("name", source.stem if source else "scene")), chain, loads, contacts,
                   _num(data, "motor_torque", where, 0.0), popts, sopts, str(data.get("description", "")),
-                  data.get("reference"), source)
+                  data.get("reference"), source, layout, gain, experiment, data)
     scene.problem()  # validate every option and load against the chain now
     return scene
 
@@ -262,8 +352,9 @@ def _read_yaml(path: Path) -> Any:
         raise FremError(f"Could not parse YAML {path}: {err}") from None
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Read a scene file; a bare name (e.g. ``load_cell_test``) is looked up in :data:`SCENE_DIR`."""
+def scene_path(path: str | Path) -> Path:
+    """The file of a scene: ``path`` itself, or for a bare name (e.g. ``load_cell_test``) the
+    shipped scene of that name in :data:`SCENE_DIR`."""
     p = Path(path)
     if not p.exists() and not p.suffix and len(p.parts) == 1:
         shipped = SCENE_DIR / f"{p.name}.yaml"
@@ -272,7 +363,78 @@ def load_scene(path: str | Path) -> Scene:
             raise FremError(f"no scene file {str(p)!r} and no shipped scene of that name in {SCENE_DIR} "
                             f"(shipped: {have or 'none found'})")
         p = shipped
+    return p
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read a scene file; a bare name (e.g. ``load_cell_test``) is looked up in :data:`SCENE_DIR`."""
+    p = scene_path(path)
     return scene_from_mapping(_read_yaml(p), p.parent, p)
+
+
+_EXPERIMENT_KEYS = {"inputs", "accuracy", "sample_rate", "bandwidth", "contact_stiffness", "layouts", "max_elements"}
+
+
+def _positive(d: Mapping, key: str, ctx: str) -> float:
+    v = _num(d, key, ctx)
+    if not (math.isfinite(v) and v > 0):
+        raise FremError(f"'{key}' must be a finite number > 0, got {d[key]!r}{_where(ctx)}")
+    return v
+
+
+def _experiment(spec: Any, ctx: str) -> Experiment:
+    """Parse and validate the ``experiment:`` section."""
+    if spec is None:
+        spec = {}
+    if not isinstance(spec, Mapping):
+        raise FremError(f"experiment must be a mapping{_where(ctx)}")
+    unknown = set(spec) - _EXPERIMENT_KEYS
+    if unknown:
+        raise FremError(f"unknown keys {sorted(unknown)} (known: {sorted(_EXPERIMENT_KEYS)}){_where(ctx)}")
+    kw: dict[str, Any] = {"given": True}
+    if "inputs" in spec:
+        inputs = spec["inputs"]
+        if isinstance(inputs, str) or not isinstance(inputs, (list, tuple)):
+            raise FremError(f"inputs must be a list of {list(INPUTS)}, got {inputs!r}{_where(ctx)}")
+        bad = [i for i in inputs if i not in INPUTS]
+        if bad:
+            raise FremError(f"unknown inputs {bad} (known: {list(INPUTS)}){_where(ctx)}")
+        kw["inputs"] = tuple(i for i in INPUTS if i in inputs)
+    if "accuracy" in spec:
+        acc = spec["accuracy"]
+        if not isinstance(acc, Mapping) or len(acc) != 1 or not set(acc) <= {"tip_position", "relative"}:
+            raise FremError("accuracy must be {tip_position: <m>} or {relative: <fraction of the tip "
+                            f"deflection>}}, got {acc!r}{_where(ctx)}")
+        if "tip_position" in acc:
+            kw["tip_tolerance"] = _positive(acc, "tip_position", f"{ctx}.accuracy")
+            kw["relative_tolerance"] = None
+        else:
+            kw["relative_tolerance"] = _positive(acc, "relative", f"{ctx}.accuracy")
+    for key in ("sample_rate", "contact_stiffness"):
+        if key in spec:
+            kw[key] = _positive(spec, key, ctx)
+    if spec.get("bandwidth") is not None:
+        bw = _num(spec, "bandwidth", ctx)
+        if not (math.isfinite(bw) and bw >= 0):
+            raise FremError(f"'bandwidth' must be a finite number >= 0 [Hz], got {spec['bandwidth']!r}{_where(ctx)}")
+        kw["bandwidth"] = bw or None
+    if "layouts" in spec:
+        lays = spec["layouts"]
+        from .layouts import LAYOUTS
+        if (isinstance(lays, str) or not isinstance(lays, (list, tuple)) or not lays
+                or any(x not in LAYOUTS for x in lays)):
+            raise FremError(f"layouts must be a non-empty list of {sorted(LAYOUTS)}, got {lays!r}{_where(ctx)}")
+        kw["layouts"] = tuple(lays)
+    if "max_elements" in spec:
+        m = spec["max_elements"]
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            raise FremError(f"max_elements must be an integer >= 1, got {m!r}{_where(ctx)}")
+        kw["max_elements"] = m
+    exp = Experiment(**kw)
+    if exp.bandwidth and exp.bandwidth > 0.5 * exp.sample_rate:
+        raise FremError(f"bandwidth {exp.bandwidth:g} Hz is above the Nyquist frequency of the sample rate "
+                        f"{exp.sample_rate:g} Hz{_where(ctx)}")
+    return exp
 
 
 def write_calibration(path: str | Path, lengths, k1: float, c1: float | None = None, *, base_offset: float = 0.0,
