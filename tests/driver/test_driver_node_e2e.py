@@ -166,7 +166,10 @@ def test_streams_1khz_for_10_s_without_losing_a_frame(rig_node):
         assert kv[key] == "0", (key, kv[key])
     assert level == 0, message
     assert abs(float(kv["measured rate [Hz]"]) - 1000) < 50
-    assert int(kv["samples published"]) >= seqs[-1] + 1     # every frame since the reset banner
+    # every frame since the reset banner was published (wait for a report that covers the last one
+    # the probe saw: under load a diagnostics message can trail the data it describes)
+    probe.wait_for(lambda: int(probe.diag[-1][3]["samples published"]) >= seqs[-1] + 1, 10.0,
+                   "diagnostics covering the last sample")
     # content: physics through the protocol and calibration
     late = [d for d in daq if d[0] > seqs[-1] - 500]
     assert np.mean([d[3] for d in late]) == pytest.approx(0.3, abs=0.01)        # 0.5 x 0.6 N m stall
