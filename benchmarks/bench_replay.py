@@ -42,40 +42,47 @@ def _fmt(x: float, d: int = 3) -> str:
     return f"{x:.{d}g}"
 
 
-def throughput(scene, tmp: Path, duration: float, repeats: int) -> list[str]:
+def _time_bag(bag_path: Path, scene, repeats: int, label: str, out_dir: Path) -> str:
+    """One table row: the default replay of a bag timed ``repeats`` times (medians)."""
+    size_mb = sum(p.stat().st_size for p in bag_path.iterdir()) / 1e6
+    rec: dict[str, list[float]] = {k: [] for k in ("read", "sensorless", "fused", "analysis", "cpu", "report")}
+    with open_bag(bag_path) as bag:
+        replay(bag, scene, progress=False)  # warm-up: numba cache, imports, rosbags' generated code
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            c0 = time.process_time()
+            streams = read_streams(bag, n_joints=scene.chain.n)
+            t1 = time.perf_counter()
+            res = replay(bag, scene, streams=streams)
+            t2 = time.perf_counter()
+            c2 = time.process_time()
+            write_report(res, out_dir)
+            t3 = time.perf_counter()
+            rec["read"].append(t1 - t0)
+            rec["sensorless"].append(res.run("quasi_static", "sensorless").wall_time)
+            rec["fused"].append(res.run("quasi_static", "fused").wall_time)
+            rec["analysis"].append(t2 - t0)
+            rec["cpu"].append(c2 - c0)
+            rec["report"].append(t3 - t2)
+    span = res.streams.daq.duration
+    med = {k: statistics.median(v) for k, v in rec.items()}
+    return (f"| {label} | {_fmt(span)} | {res.streams.daq.size} | {res.streams.tracker.size} | "
+            f"{_fmt(size_mb)} | {_fmt(med['read'])} | {_fmt(med['sensorless'])} | {_fmt(med['fused'])} | "
+            f"{_fmt(med['analysis'])} | **{_fmt(span / med['analysis'])}x** | {_fmt(med['cpu'])} | "
+            f"**{_fmt(span / med['cpu'])}x** | {_fmt(med['report'])} | "
+            f"{_fmt(span / (med['analysis'] + med['report']))}x |")
+
+
+def throughput(scene, tmp: Path, duration: float, repeats: int, bags: list[Path] = ()) -> list[str]:
     rows = []
     for storage in ("sqlite3", "mcap"):
         bag_path = tmp / f"bench_{storage}"
         write_synthetic_bag(bag_path, scene, storage=storage, duration=duration, angle_noise=0.002,
                             load_noise=0.02, torque_noise=0.002, seed=1)
-        size_mb = sum(p.stat().st_size for p in bag_path.iterdir()) / 1e6
-        rec: dict[str, list[float]] = {k: [] for k in ("read", "sensorless", "fused", "analysis", "cpu", "report")}
-        with open_bag(bag_path) as bag:
-            replay(bag, scene, progress=False)  # warm-up: numba cache, imports
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                c0 = time.process_time()
-                streams = read_streams(bag, n_joints=scene.chain.n)
-                t1 = time.perf_counter()
-                res = replay(bag, scene, streams=streams)
-                t2 = time.perf_counter()
-                c2 = time.process_time()
-                write_report(res, tmp / f"report_{storage}")
-                t3 = time.perf_counter()
-                rec["read"].append(t1 - t0)
-                rec["sensorless"].append(res.run("quasi_static", "sensorless").wall_time)
-                rec["fused"].append(res.run("quasi_static", "fused").wall_time)
-                rec["analysis"].append(t2 - t0)
-                rec["cpu"].append(c2 - c0)
-                rec["report"].append(t3 - t2)
-        span = res.streams.daq.duration
-        med = {k: statistics.median(v) for k, v in rec.items()}
-        rows.append(f"| {storage} | {_fmt(span)} | {res.streams.daq.size} | {res.streams.tracker.size} | "
-                    f"{_fmt(size_mb)} | {_fmt(med['read'])} | {_fmt(med['sensorless'])} | {_fmt(med['fused'])} | "
-                    f"{_fmt(med['analysis'])} | **{_fmt(span / med['analysis'])}x** | {_fmt(med['cpu'])} | "
-                    f"**{_fmt(span / med['cpu'])}x** | {_fmt(med['report'])} | "
-                    f"{_fmt(span / (med['analysis'] + med['report']))}x |")
-    head = ["| storage | data [s] | DAQ samples | frames | bag [MB] | read [s] | sensorless pass [s] | "
+        rows.append(_time_bag(bag_path, scene, repeats, f"synthetic, {storage}", tmp / f"report_{storage}"))
+    for k, bag_path in enumerate(bags):
+        rows.append(_time_bag(bag_path, scene, repeats, f"recorded: {bag_path.name}", tmp / f"report_bag{k}"))
+    head = ["| bag | data [s] | DAQ samples | frames | bag [MB] | read [s] | sensorless pass [s] | "
             "fused pass [s] | analysis wall [s] | real-time factor (wall) | analysis CPU [s] | "
             "real-time factor (CPU) | report [s] | incl. report (wall) |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -103,19 +110,22 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="throughput bag length [s]")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--fidelity-duration", type=float, default=2.0, help="speed-vs-error bag length [s]")
+    ap.add_argument("--bag", type=Path, action="append", default=[],
+                    help="also time this recorded bag (e.g. from finray-bringup --record); repeatable")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "replay.md")
     opts = ap.parse_args(argv)
     scene = load_scene("load_cell_test")
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        t1 = throughput(scene, tmp, opts.duration, opts.repeats)
+        t1 = throughput(scene, tmp, opts.duration, opts.repeats, opts.bag)
         t2 = speed_vs_error(scene, tmp, opts.fidelity_duration)
     load = os.getloadavg()
     text = "\n".join([
         "# Replay benchmark (benchmarks/bench_replay.py)", "",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, one thread; load average at the end {load[0]:.2f} / {load[1]:.2f}.", "",
-        f"## Throughput: default replay of a {opts.duration:g} s synthetic 1 kHz bag (median of {opts.repeats})", "",
+        f"## Throughput: default replay of a {opts.duration:g} s synthetic 1 kHz bag"
+        + (" and of recorded bags" if opts.bag else "") + f" (median of {opts.repeats})", "",
         "Analysis = reading + quasi-static sensorless pass over every DAQ sample + fused pass over every "
         "camera frame + comparisons; target >= 20x real time.  Wall time depends on what else runs on "
         "the 2 cores (see the load average); CPU time is what one dedicated core needs.", "", *t1, "",

@@ -14,7 +14,6 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>finray_interfaces</exec_depend>
   <exec_depend>finray_model</exec_depend>
-  <exec_depend>finray_model</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>

@@ -198,3 +198,60 @@ def test_finray_record_refuses_an_existing_bag(tmp_path, ros_env):
     assert "exists" in done.stderr
     assert not any(out.iterdir())
     assert Path(out).is_dir()
+
+
+def test_recorder_loses_nothing_at_1khz_under_load_with_a_blocked_executor(tmp_path, ros_env, ros_context):
+    """3000 samples at 1 kHz from another process, one busy-loop process loading the CPU, and the
+    recorder's executor blocked for 1.5 s in the middle (longer than its 1000-deep history lasts
+    at 1 kHz): every sample must reach the bag once, in order.  The suite topics are subscribed
+    before any publisher exists, and the bag keeps the publishers' QoS."""
+    import threading
+
+    from finray_model.recorder import BagRecorder
+
+    topics = ["/finray/daq", "/finray/motor/joint_states"]
+    rec = BagRecorder(tmp_path / "load", storage="mcap", topics=topics, depth=1000)
+    assert rec.topics == sorted(topics)  # at once, with their known types: no publisher yet
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    pub = subprocess.Popen([sys.executable, str(Path(__file__).with_name("rate_publisher.py")), "3000", "1000"],
+                           env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(pub.stdout), daemon=True)
+    reader.start()
+    ex = SingleThreadedExecutor()
+    ex.add_node(rec)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any("matched" in ln for ln in lines) and pub.poll() is None:
+            ex.spin_once(timeout_sec=0.02)
+        assert any("matched" in ln for ln in lines), lines
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+        end = time.monotonic() + 1.5  # the executor blocked (busy), as by a slow callback
+        while time.monotonic() < end:
+            pass
+        while time.monotonic() < deadline and pub.poll() is None:
+            ex.spin_once(timeout_sec=0.02)
+        assert pub.wait(timeout=20) == 0, lines
+        reader.join(timeout=5)
+        rec.drain(ex, quiet=0.3, timeout=5.0)
+        stats = rec.close()
+    finally:
+        busy.kill()
+        busy.wait()
+        if pub.poll() is None:
+            pub.kill()
+            pub.wait()
+        rec.destroy_node()
+    assert "published 3000\n" in lines
+    for topic in topics:
+        assert stats[topic].received == stats[topic].written == 3000, (topic, stats[topic])
+    with open_bag(tmp_path / "load") as bag:
+        seqs = [m.msg.seq for m in bag.messages(["/finray/daq"])]
+        positions = [m.msg.position[0] for m in bag.messages(["/finray/motor/joint_states"])]
+        qos = {c.topic: c.ext.offered_qos_profiles for c in bag.connections()}
+    assert seqs == list(range(3000))
+    assert positions == [float(i) for i in range(3000)]
+    assert [q.reliability.name for q in qos["/finray/daq"]] == ["BEST_EFFORT"]
+    assert [q.reliability.name for q in qos["/finray/motor/joint_states"]] == ["RELIABLE"]

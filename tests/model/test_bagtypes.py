@@ -106,3 +106,22 @@ def test_hash_mismatch_is_a_warning(tmp_path):
         assert typ in bag.type_sources.hash_mismatch
         assert any("hash" in w for w in bag.warnings)
         assert len(list(bag.messages())) == 1  # still decodes with the repo definition
+
+
+def test_tracked_markers_cdr_round_trip():
+    """The tracker's messages (offline bag writer) through the suite typestore: NaN, bools, strings."""
+    import math
+
+    store = suite_typestore()
+    assert store.types["finray_interfaces/msg/DaqSample"].STATUS_WATCHDOG_STOP == 4
+    typ = "finray_interfaces/msg/TrackedMarkers"
+    msg = to_rosbags(store, typ, {
+        "header": {"stamp": stamp_fields(1_700_000_000_123_456_789), "frame_id": "finray_base"},
+        "image_frame_id": "finray_camera", "frame_index": 42, "num_expected": 3, "num_visible": 2,
+        "markers": [{"id": f"dot{k}", "index": k, "visible": k != 2, "confidence": 0.5 * k, "u": 1.5 * k,
+                     "v": math.nan if k == 2 else 2.0, "x": 0.01 * k, "y": -0.002} for k in range(3)]})
+    back = store.deserialize_cdr(bytes(store.serialize_cdr(msg, typ)), typ)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (1_700_000_000, 123_456_789)
+    assert [m.id for m in back.markers] == ["dot0", "dot1", "dot2"]
+    assert back.markers[2].visible is False and math.isnan(back.markers[2].v)
+    assert back.markers[1].x == 0.01 and back.num_visible == 2 and back.image_frame_id == "finray_camera"

@@ -257,3 +257,97 @@ def test_a_held_frame_is_fused_once_in_auto_mode(scene):
     assert held.source == "sensorless" and held.tracker_residual_rms < 1e-8  # still compared
     forced = Estimator.from_scene(scene, mode="fused")
     assert [forced.update(Sample(t, 0, 0.3, tracked=f1)).source for t in (0, 1_000_000)] == ["fused", "fused"]
+
+
+def _torque_run(n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """A noisy ramp up to the hold and back, a jump, a NaN and flagged samples (torque, status)."""
+    rng = np.random.default_rng(3)
+    tq = np.concatenate([np.linspace(0.0, 0.4944, n // 2), np.linspace(0.4944, 0.05, n // 2)])
+    tq += rng.normal(0.0, 0.002, tq.size)
+    tq[n // 4] = math.nan
+    tq[n // 3: n // 3 + 3] = 0.0  # a jump down and back up: warm starts across a contact switch
+    status = np.zeros(tq.size, dtype=np.int64)
+    status[::97] = 1  # INA219 fault: solved, not valid
+    status[5] = 2  # load cell stale only: valid
+    return tq, status
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"uncertainty": True}, {"max_iter": 2}, {"max_iter": 1}])
+def test_sensorless_batch_equals_update_one_by_one(scene, kwargs):
+    """The replay's compiled batch gives what Estimator.update gives, sample by sample (max_iter 2:
+    some warm solves fail and continue from rest; 1: hardly any converges)."""
+    tq, status = _torque_run()
+    t = 1_000_000 * np.arange(tq.size, dtype=np.int64)
+    seq = np.arange(tq.size, dtype=np.int64) + 10
+    one = Estimator.from_scene(scene, mode="sensorless", **{"uncertainty": False, **kwargs})
+    ests = [one.update(Sample(int(t[i]), int(seq[i]), float(tq[i]), status=int(status[i]))) for i in range(tq.size)]
+    many = Estimator.from_scene(scene, mode="sensorless", **{"uncertainty": False, **kwargs})
+    b = many.sensorless_batch(t, seq, tq, status, timing_samples=50)
+    assert b.size == tq.size
+    np.testing.assert_array_equal(b.theta, np.array([e.joint_angles for e in ests]))
+    np.testing.assert_array_equal(b.contact_force, np.array([e.contact_force for e in ests]))
+    np.testing.assert_array_equal(b.contact_force_sigma, [e.contact_force_sigma for e in ests])
+    for name, attr in (("in_contact", "in_contact"), ("converged", "converged"), ("valid", "valid"),
+                       ("iterations", "iterations"), ("residual_norm", "residual_norm")):
+        np.testing.assert_array_equal(getattr(b, name), [getattr(e, attr) for e in ests], err_msg=name)
+    np.testing.assert_array_equal(b.contact_index + 1, [e.contact_link and 1 for e in ests])
+    assert not b.converged[tq.size // 4] and not b.valid[0]  # the NaN torque; status bit 1 at sample 0
+    if not kwargs:
+        assert b.converged.sum() == tq.size - 1 and b.in_contact.any() and (~b.in_contact[b.converged]).any()
+    # update's own cost, measured on 50 samples spread over the run (each after a converged one)
+    timed = np.isfinite(b.solve_time)
+    assert timed.sum() == min(50, int((b.converged[1:] & b.converged[:-1]).sum()))
+    assert np.all(b.solve_time[timed] > 0) and np.all(b.converged[timed])
+    # both estimators carry on from the same warm start
+    e1, e2 = one.update(Sample(0, 0, 0.2)), many.update(Sample(0, 0, 0.2))
+    np.testing.assert_array_equal(e1.joint_angles, e2.joint_angles)
+    assert e1.iterations == e2.iterations
+
+
+def test_sensorless_batch_refuses_dynamic_fidelities_and_ragged_input(scene):
+    with pytest.raises(FremError, match="quasi-static"):
+        Estimator.from_scene(scene, fidelity="first_order").sensorless_batch([0], [0], [0.1])
+    with pytest.raises(FremError, match="one entry per sample"):
+        Estimator.from_scene(scene).sensorless_batch([0, 1], [0], [0.1, 0.2])
+
+
+@pytest.mark.parametrize("case", ["exact", "biased", "partial", "lift_off"])
+def test_compiled_fuse_equals_the_python_path(scene, case, monkeypatch):
+    """fuse()'s compiled Gauss-Newton loop takes the same steps as the loop through the public
+    StaticProblem.residual (the path taken when a StaticProblem lacks the packed tables)."""
+    import finray_model.estimator as E
+
+    problem = StaticProblem(scene.chain, scene.contacts)
+    truth = problem.solve(0.3)
+    start = problem.solve(0.25)
+    tracked = truth.theta.copy()
+    if case == "biased":
+        tracked = tracked + 0.01
+    elif case == "partial":
+        tracked[[1, 4, 6]] = np.nan
+    tau = 0.3
+    if case == "lift_off":  # a low torque and angles short of the cell: the multiplier turns negative
+        tau, tracked = 0.05, 0.2 * np.abs(truth.theta)
+    sigma = np.full(8, 2e-3)
+    args = (problem, tau, tracked, sigma, start.theta, start.multipliers, start.active)
+    kw = {"torque_sigma": 0.005, "gap_sigma": 1e-3, "model_sigma": 0.002}
+    a = fuse(*args, **kw)
+    monkeypatch.setattr(E, "_packed", lambda _problem: None)
+    b = fuse(*args, **kw)
+    assert a.success == b.success and a.status == b.status and a.message == b.message and a.nit == b.nit
+    for f in ("theta", "multipliers", "active", "multiplier_sigma"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.cost == b.cost and a.residual_norm == b.residual_norm
+    assert a.success and a.active.all() == (case != "lift_off") and a.multipliers.min() >= 0
+
+
+def test_fuse_rejects_bad_inputs_on_either_path(scene):
+    problem = StaticProblem(scene.chain, scene.contacts)
+    s = problem.solve(0.3)
+    kw = {"torque_sigma": 0.005, "gap_sigma": 1e-3}
+    with pytest.raises(FremError, match="motor torque"):
+        fuse(problem, math.nan, s.theta, np.full(8, 1e-3), s.theta, s.multipliers, s.active, **kw)
+    with pytest.raises(FremError, match="8 values"):
+        fuse(problem, 0.3, s.theta, np.full(8, 1e-3), s.theta[:7], s.multipliers, s.active, **kw)
+    with pytest.raises(FremError, match="one per contact"):
+        fuse(problem, 0.3, s.theta, np.full(8, 1e-3), s.theta, np.zeros(2), np.zeros(2, bool), **kw)

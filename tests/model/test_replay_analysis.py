@@ -207,3 +207,22 @@ def test_estimator_factory_receives_options(scene, synthetic):
         streams = A.read_streams(bag, n_joints=8)
     A.run_estimator(streams, make, fidelity="quasi_static", every=100, uncertainty=False)
     assert seen == {"fidelity": "quasi_static", "mode": "sensorless", "uncertainty": False}
+
+
+def test_fast_sensorless_pass_equals_the_per_sample_pass(scene, synthetic):
+    """run_estimator's batch path (no estimates kept) = the Estimator.update path (kept)."""
+    path, _, _ = synthetic
+
+    def make(**kw):
+        return Estimator.from_scene(scene, **kw)
+
+    with open_bag(path) as bag:
+        streams = A.read_streams(bag, n_joints=8)
+    fast = A.run_estimator(streams, make, fidelity="quasi_static", every=3, uncertainty=False)
+    slow = A.run_estimator(streams, make, fidelity="quasi_static", every=3, uncertainty=False, keep=True)
+    assert fast.estimates is None and len(slow.estimates) == slow.size == fast.size == -(-streams.daq.size // 3)
+    for f in ("daq_index", "t_ns", "theta", "force", "in_contact", "converged", "valid", "iterations"):
+        np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f), err_msg=f)
+    assert fast.fidelity_used == slow.fidelity_used == ["quasi_static"]
+    timed = np.isfinite(fast.solve_time)
+    assert 0 < timed.sum() <= 256 and np.isfinite(slow.solve_time).all()

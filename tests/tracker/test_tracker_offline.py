@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
-from finray_tracker.bagtypes import finray_typestore
+from finray_model.bagtypes import suite_typestore
 from finray_tracker.offline import TOPICS, csv_header, main
 from finray_tracker.virtual_camera import RenderOptions
 from tracker_scenes import bending_motion
@@ -54,7 +54,7 @@ def test_video_to_csv_and_sqlite_bag(video, tmp_path, capsys, dot_layout):
     assert np.sqrt(np.mean((theta[ok] - thetas[ok]) ** 2)) < 0.005  # through MJPG compression
     np.testing.assert_allclose(data[:, col["time_s"]], 1000.5 + np.arange(N_FRAMES) / 60.0, atol=1e-6)
 
-    ts = finray_typestore()
+    ts = suite_typestore()
     with Reader(bag) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         types = {c.topic: c.msgtype for c in r.connections}

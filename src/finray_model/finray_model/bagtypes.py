@@ -173,6 +173,29 @@ class TypeSources:
         return "missing"
 
 
+def _referenced(node) -> Iterable[str]:
+    """Type names a rosbags field type refers to (nested messages, arrays/sequences of them)."""
+    kind, detail = node
+    if int(kind) == 2:  # Nodetype.NAME
+        yield detail
+    elif int(kind) in (3, 4):  # ARRAY, SEQUENCE: ((kind, detail), count)
+        yield from _referenced(detail[0])
+
+
+def _closure(roots: Iterable[str], sources: tuple[dict, ...]) -> list[str]:
+    """``roots`` and every type they refer to, resolved in the first source that has it."""
+    seen: list[str] = []
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.append(name)
+        fields = next((src[name][1] for src in sources if name in src), ())
+        todo.extend(ref for _, node in fields for ref in _referenced(node))
+    return seen
+
+
 def typestore_for_bag(
     connections: Iterable["Connection"], *, msg_dir: str | os.PathLike[str] | None = None
 ) -> tuple["Typestore", TypeSources]:
@@ -212,10 +235,14 @@ def typestore_for_bag(
         except TypesysError as err:  # inconsistent definitions inside the bag itself
             sources.warnings.append(f"bag message definitions unusable ({err}); ignoring them")
             store = get_typestore(Stores.EMPTY)
-    rest = {k: v for k, v in jazzy.fielddefs.items() if k not in store.fielddefs}
-    store.register(rest)
-    sources.from_jazzy.update(rest)
-    rest = {k: v for k, v in repo.items() if k not in store.fielddefs}
+    # Only what the bag's connections need (their types and the types those refer to): registering
+    # all ~160 Jazzy types would generate ~160 classes, most of the time of opening a bag.
+    needed = _closure([c.msgtype for c in connections], (store.fielddefs, jazzy.fielddefs, repo))
+    rest = {k: jazzy.fielddefs[k] for k in needed if k not in store.fielddefs and k in jazzy.fielddefs}
+    if rest:
+        store.register(rest)
+        sources.from_jazzy.update(rest)
+    rest = {k: repo[k] for k in needed if k not in store.fielddefs and k in repo}
     if rest:
         store.register(rest)
         sources.from_repo.update(rest)

@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit
 
 from finray_model.frem.chain import Chain
+from finray_model.frem.kernels import INFO_COLS, LOAD_JOINT_TORQUE, residual_and_tangent, solve_static
 from finray_model.frem.loads import Contact, FremError, Load, MotorTorque
 from finray_model.frem.statics import EquilibriumResult, StaticProblem
 
@@ -58,6 +59,8 @@ __all__ = [
     "Estimator",
     "FusedResult",
     "fuse",
+    "SensorlessBatch",
+    "warmup_batch",
 ]
 
 #: Model fidelities (names as in ModelEstimate.fidelity and frem/fidelity.py).
@@ -291,9 +294,47 @@ def fuse(problem: StaticProblem, motor_torque: float, tracked: np.ndarray, sigma
     theta = np.array(theta0, dtype=float)
     lam = np.array(multipliers0, dtype=float)
     active = np.array(active0, dtype=np.bool_)
+    nc = len(problem.contacts)
+    if not math.isfinite(motor_torque):
+        raise FremError(f"motor torque must be finite, got {motor_torque!r}")
+    if theta.shape != (n,) or not np.all(np.isfinite(theta)) or tracked.shape != (n,) or wt.shape != (n,):
+        raise FremError(f"theta0, tracked and sigma must be {n} values (theta0 finite)")
+    if lam.shape != (nc,) or active.shape != (nc,) or not np.all(np.isfinite(lam)):
+        raise FremError(f"multipliers0 and active0 must have {nc} entries (one per contact), finite")
     lam[~active] = 0.0
+    packed = _packed(problem)
+    if packed is not None:  # the whole Gauss-Newton loop compiled (same steps as _fuse_python)
+        table = packed[0].copy()
+        table[0, 3] = float(motor_torque)
+        status, nit, cost, rn, msig = _fuse_core(
+            problem.chain.lengths, problem.chain.base_offset, problem.chain.stiffness, table, packed[1], theta,
+            lam, active, tracked, wt, wrv, wg, lam_scale, float(xtol), int(max_iter), float(max_step))
+        return FusedResult(theta, lam, active, status == 0, status, _FUSE_MESSAGES[status], nit, float(cost),
+                           float(rn), msig)
+    return _fuse_python(problem, motor_torque, tracked, theta, lam, active, wt, wrv, wg, lam_scale,
+                        xtol=xtol, max_iter=max_iter, max_step=max_step)
+
+
+_FUSE_MESSAGES = {0: "converged", 1: "maximum number of Gauss-Newton iterations reached",
+                  2: "singular normal equations (angles and force not observable)", 3: "non-finite residual"}
+
+
+def _packed(problem: StaticProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The static problem's packed load table, contact table and solver parameters (as its
+    compiled kernels take them), or None if this StaticProblem does not have them (then the
+    callers take the plain Python path through its public methods)."""
+    arrays = (getattr(problem, "_loads", None), getattr(problem, "_contacts", None), getattr(problem, "_params", None))
+    if not all(isinstance(a, np.ndarray) for a in arrays) or getattr(problem, "_no_equilibrium", "") is not None:
+        return None
+    return arrays  # type: ignore[return-value]
+
+
+def _fuse_python(problem, motor_torque, tracked, theta, lam, active, wt, wrv, wg, lam_scale, *, xtol, max_iter,
+                 max_step) -> FusedResult:
+    """:func:`fuse`'s Gauss-Newton loop through StaticProblem.residual (the reference path)."""
+    n = problem.chain.n
     nit = 0
-    status, message = 1, "maximum number of Gauss-Newton iterations reached"
+    status = 1
     A = None
     cost = math.nan
     while nit < max_iter:
@@ -301,11 +342,11 @@ def fuse(problem: StaticProblem, motor_torque: float, tracked: np.ndarray, sigma
         R, T, G, gaps = problem.residual(theta, lam, active, motor_torque=motor_torque)
         A, b, cost = _gn_normal(R, T, G, gaps, active, theta, tracked, wt, wrv, wg)
         if not math.isfinite(cost):
-            status, message = 3, "non-finite residual"
+            status = 3
             break
         step, ok = _solve_small(A, -b)
         if not ok or not np.all(np.isfinite(step)):
-            status, message = 2, "singular normal equations (angles and force not observable)"
+            status = 2
             break
         big = float(np.abs(step[:n]).max())
         if big > max_step:
@@ -320,7 +361,7 @@ def fuse(problem: StaticProblem, motor_torque: float, tracked: np.ndarray, sigma
             lam[worst] = 0.0
             continue
         if small:
-            status, message = 0, "converged"
+            status = 0
             break
     R, T, G, gaps = problem.residual(theta, lam, active, motor_torque=motor_torque)
     msig = np.full(lam.size, np.nan)
@@ -334,8 +375,70 @@ def fuse(problem: StaticProblem, motor_torque: float, tracked: np.ndarray, sigma
             x, ok = _solve_small(A, e)
             if ok:
                 msig[c] = math.sqrt(max(float(x[n + a]), 0.0))
-    return FusedResult(theta, lam, active, status == 0, status, message, nit, float(cost),
+    return FusedResult(theta, lam, active, status == 0, status, _FUSE_MESSAGES[status], nit, float(cost),
                        float(np.abs(R).max()) if R.size else 0.0, msig)
+
+
+@njit(cache=True)
+def _fuse_core(lengths, base_offset, k, table, contacts, theta, lam, active, tracked, wt, wrv, wg, lam_scale,
+               xtol, max_iter, max_step):
+    """:func:`_fuse_python` compiled: the residual and tangent of eq. 18 straight from the statics
+    kernel (frem/kernels.residual_and_tangent).  theta, lam, active: start, updated in place.
+    Returns (status, nit, cost, max |R|, multiplier sigmas)."""
+    n = lengths.size
+    nit = 0
+    status = 1
+    cost = np.nan
+    while nit < max_iter:
+        nit += 1
+        R, _, T, G, info = residual_and_tangent(lengths, base_offset, k, table, contacts, 1.0, theta, lam, active)
+        gaps = info[:, 0].copy()
+        A, b, cost = _gn_normal(R, T, G, gaps, active, theta, tracked, wt, wrv, wg)
+        if not np.isfinite(cost):
+            status = 3
+            break
+        step, ok = _solve_small(A, -b)
+        if not ok or not np.all(np.isfinite(step)):
+            status = 2
+            break
+        big = np.abs(step[:n]).max()
+        if big > max_step:
+            step *= max_step / big
+        ai = np.flatnonzero(active)
+        theta += step[:n]
+        for a in range(ai.size):
+            lam[ai[a]] += step[n + a]
+        m2 = np.abs(step[n:]).max() * lam_scale if ai.size else 0.0
+        small = max(big, m2) < xtol
+        if ai.size and small:
+            worst = ai[0]
+            for a in range(ai.size):
+                if lam[ai[a]] < lam[worst]:
+                    worst = ai[a]
+            if lam[worst] < 0:  # lam >= 0: open this contact, keep iterating
+                active[worst] = False
+                lam[worst] = 0.0
+                continue
+        if small:
+            status = 0
+            break
+    R, _, T, G, info = residual_and_tangent(lengths, base_offset, k, table, contacts, 1.0, theta, lam, active)
+    gaps = info[:, 0].copy()
+    msig = np.full(lam.size, np.nan)
+    if status == 0:
+        A, _, cost = _gn_normal(R, T, G, gaps, active, theta, tracked, wt, wrv, wg)
+        ai = np.flatnonzero(active)
+        for c in range(lam.size):
+            if not active[c]:
+                msig[c] = 0.0
+        for a in range(ai.size):  # sigma_lam = sqrt of the lam diagonal of (J^T J)^-1
+            e = np.zeros(A.shape[0])
+            e[n + a] = 1.0
+            x, ok = _solve_small(A, e)
+            if ok:
+                msig[ai[a]] = np.sqrt(max(x[n + a], 0.0))
+    rn = np.abs(R).max() if R.size else 0.0
+    return status, nit, cost, rn, msig
 
 
 @njit(cache=True)
@@ -380,6 +483,68 @@ def _torque_sensitivity(T, G, active):
     return out
 
 
+@njit(cache=True)
+def _warm_run(lengths, base_offset, k, table, contacts, params, torques, start, theta, lam, active,
+              TH, LAM, ACT, NRM, NIT, RN, OK):
+    """Warm-started static solves (eqs. 16-18, frem/kernels.solve_static) of ``torques[start:]``.
+
+    Each solve starts from the previous converged solution (``theta``, ``lam``, ``active``: the
+    start, updated in place).  Writes row i of TH (theta), LAM, ACT, NRM (contact normals),
+    NIT, RN (max |R|), OK.  A non-finite torque is skipped (not converged, start kept).  Stops
+    at the first solve that fails and returns its index (the caller takes that sample through
+    StaticProblem.solve: continuation, cold start), else ``torques.size``.
+    """
+    n = lengths.size
+    nc = contacts.shape[0]
+    R = np.empty(n)
+    info = np.empty((nc, INFO_COLS))
+    fixed = np.empty(n, dtype=np.bool_)
+    th = np.empty(n)
+    lm = np.empty(nc)
+    ac = np.empty(nc, dtype=np.bool_)
+    for i in range(start, torques.size):
+        tau = torques[i]
+        if not np.isfinite(tau):
+            continue
+        table[0, 3] = tau
+        th[:] = theta
+        lm[:] = lam
+        ac[:] = active
+        st, nit, sw, rn = solve_static(lengths, base_offset, k, table, contacts, 1.0, th, lm, ac, params,
+                                       R, info, fixed)
+        NIT[i] = nit
+        if st != 0:
+            return i
+        theta[:] = th
+        lam[:] = lm
+        active[:] = ac
+        TH[i] = th
+        LAM[i] = lm
+        ACT[i] = ac
+        for c in range(nc):
+            NRM[i, c, 0] = info[c, 5]
+            NRM[i, c, 1] = info[c, 6]
+        RN[i] = rn
+        OK[i] = True
+    return torques.size
+
+
+_BATCH_WARM = False
+
+
+def warmup_batch() -> None:
+    """Compile (or load from numba's cache) the replay's batch kernel, outside timed code."""
+    global _BATCH_WARM
+    if not _BATCH_WARM:
+        z = np.zeros(1)
+        e = np.zeros((1, 0))
+        _warm_run(np.array([0.01]), 0.0, np.array([1.0]), np.zeros((1, 6)), np.zeros((0, 7)), np.array(
+            [1e-10, 1e-12, 1e-12, 10.0, 0.5, 8.0]), np.array([0.001]), 0, z.copy(), np.zeros(0),
+            np.zeros(0, dtype=np.bool_), np.zeros((1, 1)), e, np.zeros((1, 0), dtype=np.bool_), np.zeros((1, 0, 2)),
+            np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.bool_))
+        _BATCH_WARM = True
+
+
 _WARM = False
 
 
@@ -390,7 +555,36 @@ def _warmup() -> None:
         _solve_small(np.eye(2), np.ones(2))
         _gn_normal(np.zeros(2), np.eye(2), np.zeros((1, 2)), np.zeros(1), np.ones(1, dtype=np.bool_),
                    np.zeros(2), np.array([0.0, np.nan]), np.ones(2), np.ones(2), 1.0)
+        table = np.array([[LOAD_JOINT_TORQUE, 0, 0.0, 0.001, 0.0, 0.0]])
+        _fuse_core(np.array([0.01]), 0.0, np.array([1.0]), table, np.zeros((0, 7)), np.zeros(1), np.zeros(0),
+                   np.zeros(0, dtype=np.bool_), np.zeros(1), np.ones(1), np.ones(1), 0.0, 1.0, 1e-9, 5, 0.2)
         _WARM = True
+
+
+@dataclass
+class SensorlessBatch:
+    """Sensorless quasi-static estimates of many samples (:meth:`Estimator.sensorless_batch`).
+
+    Arrays over the S samples, in input order: the fields of :class:`Estimate` the replay's
+    analysis uses.  ``solve_time`` is the wall time of each sample's solve and read-out [s].
+    """
+
+    stamp_ns: np.ndarray  # (S,) int64
+    seq: np.ndarray  # (S,) int64
+    theta: np.ndarray  # (S, N)
+    contact_force: np.ndarray  # (S, 2), the environment on the finger
+    contact_force_sigma: np.ndarray  # (S,) NaN unless the estimator computes the uncertainty
+    contact_index: np.ndarray  # (S,) 0-based contact carrying the force, -1 none
+    in_contact: np.ndarray
+    converged: np.ndarray
+    valid: np.ndarray
+    residual_norm: np.ndarray
+    iterations: np.ndarray
+    solve_time: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.stamp_ns.size)
 
 
 # ====================================================================== the estimator
@@ -498,6 +692,30 @@ class Estimator:
             kwargs["solver_options"] = {**solver, **(kwargs.get("solver_options") or {})}
         return cls(chain, loads, **kwargs)
 
+    def warm_kernels(self) -> None:
+        """Load every compiled kernel the hot paths use, specialised for this scene's arrays.
+
+        numba compiles (or loads from its cache) one specialisation per argument types, and a
+        scene's arrays (read-only chain arrays, say) may differ from the generic warm-up's: the
+        first update of each kind would pay for the loading.  Call this before timing.
+        """
+        warmup_batch()
+        packed = _packed(self.problem)
+        n, nc = self._n, len(self.contacts)
+        theta = np.zeros(n)
+        if packed is not None:
+            z = np.zeros((0, n))
+            _warm_run(self.chain.lengths, self.chain.base_offset, self.chain.stiffness, packed[0].copy(), packed[1],
+                      packed[2], np.zeros(0), 0, theta.copy(), np.zeros(nc), np.zeros(nc, dtype=np.bool_), z,
+                      np.zeros((0, nc)), np.zeros((0, nc), dtype=np.bool_), np.zeros((0, nc, 2)),
+                      np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_))
+            _fuse_core(self.chain.lengths, self.chain.base_offset, self.chain.stiffness, packed[0].copy(), packed[1],
+                       theta.copy(), np.zeros(nc), np.zeros(nc, dtype=np.bool_), np.full(n, np.nan), np.zeros(n),
+                       np.ones(n), 0.0, 1.0, 1e-9, 0, 0.2)
+        for contact in self.contacts:  # the fused read-out evaluates the contact geometry
+            contact.contact_point(self.chain, theta)
+        self.problem.residual(theta, np.zeros(nc), np.zeros(nc, dtype=np.bool_))
+
     def reset(self) -> None:
         """Forget the warm start and the dynamic state (e.g. after a gap in the input)."""
         self._last = None
@@ -597,6 +815,120 @@ class Estimator:
             est.valid = False
             est.message = "; ".join(([est.message] if est.message != "converged" else []) + problems)
         return est
+
+    def sensorless_batch(self, stamp_ns, seq, motor_torque, status=None, *,
+                         timing_samples: int = 256) -> SensorlessBatch:
+        """Sensorless quasi-static estimates of a run of samples, as arrays (the replay's fast path).
+
+        The same solves, warm starts, flags and forces as :meth:`update` on
+        ``Sample(stamp_ns[i], seq[i], motor_torque[i], status=status[i])`` one after the other
+        (mode ``sensorless``), without an :class:`Estimate` per sample: the warm-started solves
+        run in one compiled loop (:func:`_warm_run`); a solve that fails there, and the first
+        sample without a warm start, go through :meth:`StaticProblem.solve` as in
+        :meth:`update` (continuation, cold start).  ``solve_time`` is what :meth:`update` costs
+        (the live node's per-sample time), measured on ``timing_samples`` samples spread over
+        the run, each warm-started from its predecessor's solution; NaN for the others.  The
+        estimator's warm start afterwards is that of the last sample, as after :meth:`update`.
+
+        Raises:
+            FremError: not a quasi-static estimator, or arrays of different lengths.
+        """
+        if self._dynamic is not None:
+            raise FremError(f"sensorless_batch is for the quasi-static fidelity, not {self.fidelity}")
+        tq = np.ascontiguousarray(motor_torque, dtype=float).reshape(-1)
+        S, n, nc = tq.size, self._n, len(self.contacts)
+        t = np.asarray(stamp_ns, dtype=np.int64).reshape(-1)
+        sq = np.asarray(seq, dtype=np.int64).reshape(-1)
+        stat = np.zeros(S, dtype=np.int64) if status is None else np.asarray(status, dtype=np.int64).reshape(-1)
+        if not (t.size == sq.size == stat.size == S):
+            raise FremError(f"stamp_ns, seq, motor_torque and status must have one entry per sample, got "
+                            f"{t.size}, {sq.size}, {S}, {stat.size}")
+        TH = np.full((S, n), np.nan)
+        LAM = np.zeros((S, nc))
+        ACT = np.zeros((S, nc), dtype=np.bool_)
+        NRM = np.full((S, nc, 2), np.nan)
+        NIT = np.zeros(S, dtype=np.int64)
+        RN = np.full(S, np.nan)
+        OK = np.zeros(S, dtype=np.bool_)
+        sigma = np.full(S, np.nan)
+        prob = self.problem
+        packed = _packed(prob)
+        fast = packed is not None
+        if fast:
+            warmup_batch()
+            table = packed[0].copy()
+        finite = np.isfinite(tq)
+        i = 0
+        while i < S:
+            last = self._last
+            if fast and last is not None and last.success:
+                theta, lam, active = last.theta.copy(), last.multipliers.copy(), last.active.copy()
+                j = _warm_run(prob.chain.lengths, prob.chain.base_offset, prob.chain.stiffness, table, packed[1],
+                              packed[2], tq, i, theta, lam, active, TH, LAM, ACT, NRM, NIT, RN, OK)
+                if j > i:
+                    k = int(np.flatnonzero(OK[i:j])[-1]) + i if OK[i:j].any() else -1
+                    if k >= 0:  # the warm start for what follows: the last solution as a result object
+                        self._last = prob.solve(float(tq[k]), theta0=TH[k], multipliers0=LAM[k], active0=ACT[k])
+                    i = j
+                    continue
+            # one sample the Python way (no warm start yet, a failed warm solve, or no fast path)
+            if finite[i]:
+                res, nit = self._static(float(tq[i]))
+                if res.success:
+                    self._last = res
+                TH[i] = res.theta
+                LAM[i] = res.multipliers
+                ACT[i] = res.active
+                if nc:
+                    NRM[i] = [cp.normal for cp in res.contact_points]
+                NIT[i] = nit
+                RN[i] = res.residual_norm
+                OK[i] = res.success
+            i += 1
+        # as update: the contact with the largest multiplier carries the force (also when not
+        # converged); no contact: zero force if converged, NaN if not
+        force = np.full((S, 2), np.nan)
+        cidx = np.full(S, -1, dtype=np.int64)
+        hit = np.zeros(S, dtype=bool)
+        if nc:
+            c = LAM.argmax(axis=1)
+            mag = LAM[np.arange(S), c]
+            hit = finite & (mag > 0)
+            cidx[hit] = c[hit]
+            force[hit] = mag[hit, None] * NRM[np.flatnonzero(hit), c[hit]]
+        force[OK & ~hit] = 0.0
+        if self.uncertainty:
+            for k in np.flatnonzero(OK).tolist():
+                if cidx[k] < 0:
+                    sigma[k] = 0.0
+                else:
+                    res = prob.solve(float(tq[k]), theta0=TH[k], multipliers0=LAM[k], active0=ACT[k])
+                    sigma[k] = self._force_sigmas(res)[cidx[k]]
+        solve_time = self._time_updates(tq, t, sq, stat, TH, LAM, ACT, OK, timing_samples)
+        valid = OK & ((stat & self.invalid_status) == 0)
+        return SensorlessBatch(t, sq, TH, force, sigma, cidx, cidx >= 0, OK.copy(), valid, RN, NIT, solve_time)
+
+    def _time_updates(self, tq, t, sq, stat, TH, LAM, ACT, OK, count: int) -> np.ndarray:
+        """:meth:`update`'s wall time on ``count`` samples spread over a batch (NaN elsewhere),
+        each warm-started from its predecessor's solution; the warm start is restored after."""
+        out = np.full(tq.size, np.nan)
+        cand = np.flatnonzero(OK[:-1] & OK[1:]) + 1 if tq.size > 1 else np.zeros(0, dtype=np.int64)
+        if count <= 0 or cand.size == 0:
+            return out
+        pick = cand[np.unique(np.linspace(0, cand.size - 1, min(count, cand.size)).round().astype(np.int64))]
+        keep, keep_frame = self._last, self._fused_frame_ns
+        prob = self.problem
+        try:
+            for k in pick.tolist():
+                self._last = prob.solve(float(tq[k - 1]), theta0=TH[k - 1], multipliers0=LAM[k - 1],
+                                        active0=ACT[k - 1])
+                if not self._last.success:
+                    continue
+                e = self.update(Sample(int(t[k]), int(sq[k]), float(tq[k]), None, math.nan, int(stat[k])))
+                out[k] = e.solve_time
+        finally:
+            self._last, self._fused_frame_ns = keep, keep_frame
+        return out
 
     def _static_estimate(self, sample: Sample, res: EquilibriumResult, nit: int, t0: float) -> Estimate:
         """Sensorless quasi-static estimate straight from the static solve (the 1 kHz path)."""

@@ -1,15 +1,35 @@
 """Bag recorder for the finray suite: every suite topic to a rosbag2 bag, written with rosbags.
 
-A ROS node that subscribes to topics *raw* (serialised CDR, never deserialised), with a QoS
-matched to the publishers (reliable only if every publisher is reliable, transient-local only if
-every publisher is), and writes the messages with ``rosbags.rosbag2.Writer`` in the Jazzy bag
-format (version 9) to sqlite3 or mcap storage.  ``ros2 bag info/play`` on Jazzy reads the result.
+A ROS node that subscribes to topics *raw* (serialised CDR, never deserialised) and writes the
+messages with ``rosbags.rosbag2.Writer`` in the Jazzy bag format (version 9) to sqlite3 or mcap
+storage.  ``ros2 bag info/play`` on Jazzy reads the result.
 
-- Topics: an explicit list, or by default every ``/finray/*`` topic plus ``/diagnostics``,
-  discovered again every ``discovery_period`` seconds (topics that appear later are added).
+Losing nothing at 1 kHz on a loaded machine (docs/replay.md, "Recording"):
+
+- The suite's fixed topics have known types (:data:`SUITE_TOPIC_TYPES`), so the recorder
+  subscribes to every wanted one of them *at start*, before it says it is ready ("recording to
+  ..."), instead of waiting for graph discovery: a producer started afterwards is matched from
+  its first sample.  These subscriptions are best effort + volatile, which every publisher's
+  QoS is compatible with; the publishers' own QoS profiles are looked up when a topic's first
+  message arrives and written into the bag.  Other topics (not in the table) are found by
+  discovery every ``discovery_period`` seconds, with a QoS matched to their publishers
+  (reliable only if every publisher is reliable, transient-local only if every publisher is).
+- The messages never go through the executor: rclpy's executor costs ~150-250 us per callback
+  on this machine, which at ~2 kHz of sensor messages is 30-50 % of a core and made the
+  recorder fall behind (and DDS drop the oldest samples) whenever the suite saturated the
+  CPU.  The subscriptions live on a private reader node that no executor spins; a reader
+  thread takes *every* message waiting in each reader's history every ``poll_period``
+  (5 ms) and hands each topic's batch of (receive time, bytes) to the writer thread: a few
+  microseconds a message.  Bag timestamps are DDS's receive times, so polling delays nothing
+  that is recorded.
+- A deep KEEP_LAST history (``depth``, 10000 per topic: 10 s at 1 kHz; image topics
+  ``image_depth``) absorbs the recorder being starved of CPU for a while; the peak backlog and
+  the largest receive-to-callback delay per topic are counted and shown on /diagnostics.
+
+- Topics: an explicit list, or by default every ``/finray/*`` topic plus ``/diagnostics``.
 - Bag timestamps are the receive times (as ``ros2 bag record``); the message headers keep the
   sample stamps.
-- Writing happens on a writer thread fed by a queue, so a slow disk never stalls the executor.
+- Writing happens on a writer thread fed by a queue, so a slow disk never stalls the reader.
   :meth:`BagRecorder.close` stops the subscriptions, writes everything still queued and closes
   the bag (metadata.yaml, mcap summary / sqlite3 commit).  ``finray-record`` catches SIGINT and
   SIGTERM itself, takes what DDS has already delivered, then closes: nothing received is lost,
@@ -50,7 +70,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from finray_model.bagtypes import suite_typestore
 from finray_model.replay.errors import ReplayError
 
-__all__ = ["BagRecorder", "TopicStats", "DEFAULT_TOPIC_PATTERN", "STORAGES", "main"]
+__all__ = ["BagRecorder", "TopicStats", "DEFAULT_TOPIC_PATTERN", "STORAGES", "SUITE_TOPIC_TYPES", "main"]
 
 #: Topics recorded when no explicit list is given: the suite's namespace and /diagnostics.
 DEFAULT_TOPIC_PATTERN = r"^(/finray/.*|/diagnostics)$"
@@ -58,16 +78,43 @@ DEFAULT_TOPIC_PATTERN = r"^(/finray/.*|/diagnostics)$"
 STORAGES = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 #: rosbag2 metadata version written (Jazzy writes and reads version 9).
 BAG_VERSION = 9
+#: The suite's fixed topics and their types: subscribed at start, without waiting for discovery.
+SUITE_TOPIC_TYPES = {
+    "/finray/daq": "finray_interfaces/msg/DaqSample",
+    "/finray/motor/joint_states": "sensor_msgs/msg/JointState",
+    "/finray/load_cell/wrench": "geometry_msgs/msg/WrenchStamped",
+    "/finray/motor/command": "std_msgs/msg/Float64",
+    "/finray/camera/image_raw": "sensor_msgs/msg/Image",
+    "/finray/camera/camera_info": "sensor_msgs/msg/CameraInfo",
+    "/finray/tracker/markers": "finray_interfaces/msg/TrackedMarkers",
+    "/finray/tracker/joint_states": "sensor_msgs/msg/JointState",
+    "/finray/tracker/debug_image": "sensor_msgs/msg/Image",
+    "/finray/model/estimate": "finray_interfaces/msg/ModelEstimate",
+    "/finray/model/joint_states": "sensor_msgs/msg/JointState",
+    "/finray/model/contact_wrench": "geometry_msgs/msg/WrenchStamped",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+#: Types whose messages are large (a deep history of them could take gigabytes): ``image_depth``.
+IMAGE_TYPES = frozenset({"sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"})
+#: Most messages one callback takes from a reader before handing the batch on.
+MAX_BATCH = 4096
 _STOP = object()
 
 
 @dataclass
 class TopicStats:
-    """Per-topic counters: messages taken from DDS and messages written to the bag."""
+    """Per-topic counters: messages taken from DDS and messages written to the bag.
+
+    ``peak_backlog`` is the most messages one callback found waiting in the reader's history
+    (the subscription depth is the limit beyond which DDS drops the oldest), ``max_lag`` the
+    largest delay from DDS receiving a message to the recorder taking it [s].
+    """
 
     msgtype: str
     received: int = 0
     written: int = 0
+    peak_backlog: int = 0
+    max_lag: float = 0.0
 
 
 def _qos_time(duration) -> QosTime:
@@ -91,7 +138,11 @@ def _to_bag_qos(profile: QoSProfile) -> Qos:
 
 
 def _matched_qos(profiles: Sequence[QoSProfile], depth: int) -> QoSProfile:
-    """Subscription QoS compatible with every offered profile (as rosbag2's adaptive QoS)."""
+    """Subscription QoS compatible with every offered profile (as rosbag2's adaptive QoS).
+
+    With no profile (a topic subscribed before any publisher exists): best effort + volatile,
+    which every publisher is compatible with.
+    """
     reliable = bool(profiles) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
     latched = bool(profiles) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
     return QoSProfile(
@@ -108,9 +159,29 @@ def _message_class(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
+def _never_called(*_args) -> None:  # the reader node is never spun: its callbacks never run
+    raise AssertionError("the recorder's reader node must not be spun by an executor")
+
+
 def default_output(prefix: str = "finray") -> str:
     """``finray_YYYYmmdd_HHMMSS`` in the working directory (as ``ros2 bag record`` names bags)."""
     return f"{prefix}_{datetime.now():%Y%m%d_%H%M%S}"
+
+
+class _Topic:
+    """One recorded topic: its subscription, counters and whether its bag connection exists."""
+
+    __slots__ = ("name", "msgtype", "sub", "stats", "registered", "offered", "msgdef", "rihs01")
+
+    def __init__(self, name: str, msgtype: str, offered: list[QoSProfile] | None) -> None:
+        self.name = name
+        self.msgtype = msgtype
+        self.sub = None
+        self.stats = TopicStats(msgtype)
+        self.registered = False  # bag connection queued (done before the first message)
+        self.offered = offered  # None: look the publishers up when the first message arrives
+        self.msgdef: str | None = None  # None: rosbags takes the definition from the typestore
+        self.rihs01: str | None = None
 
 
 class BagRecorder(Node):
@@ -121,11 +192,16 @@ class BagRecorder(Node):
     Args:
         output: bag directory to create (must not exist); default ``finray_<date>_<time>``.
         storage: ``"sqlite3"`` or ``"mcap"``.
-        topics: topics to record; empty = every topic matching ``pattern``.
-        pattern: regular expression for discovered topics (used when ``topics`` is empty).
+        topics: topics to record; empty = every topic matching ``pattern``.  Those in
+            :data:`SUITE_TOPIC_TYPES` are subscribed at once, the others when discovered.
+        pattern: regular expression for discovered topics (used when ``topics`` is empty; the
+            suite topics matching it are subscribed at once).
         duration: stop after this many seconds (0 = until :meth:`close` / SIGINT).
         discovery_period: how often the graph is searched for new topics [s].
-        depth: subscription history depth (large enough for 1 kHz bursts).
+        depth: subscription history depth per topic (the backlog DDS keeps while the recorder
+            is starved of CPU; 10000 = 10 s at 1 kHz).
+        image_depth: history depth of image topics (:data:`IMAGE_TYPES`, ~1 MB a message).
+        poll_period: how often the reader thread empties the subscriptions' histories [s].
     """
 
     def __init__(
@@ -137,7 +213,9 @@ class BagRecorder(Node):
         pattern: str = DEFAULT_TOPIC_PATTERN,
         duration: float = 0.0,
         discovery_period: float = 0.5,
-        depth: int = 1000,
+        depth: int = 10000,
+        image_depth: int = 300,
+        poll_period: float = 0.005,
         node_name: str = "finray_recorder",
         **node_kwargs,
     ) -> None:
@@ -157,10 +235,18 @@ class BagRecorder(Node):
         period = float(p("discovery_period", float(discovery_period), ParameterDescriptor(
             description="period of the search for new topics [s]")).value)
         self._depth = int(p("depth", int(depth), ParameterDescriptor(
-            description="subscription history depth")).value)
+            description="subscription history depth per topic (backlog kept while starved of CPU)")).value)
+        self._image_depth = int(p("image_depth", int(image_depth), ParameterDescriptor(
+            description="subscription history depth of image topics")).value)
+        self._poll_period = float(p("poll_period", float(poll_period), ParameterDescriptor(
+            description="period of the reader thread emptying the subscriptions [s]")).value)
 
         if storage not in STORAGES:
             raise ReplayError(f"unknown storage {storage!r}; choose one of {sorted(STORAGES)}")
+        if self._depth < 1 or self._image_depth < 1:
+            raise ReplayError(f"depth and image_depth must be >= 1, got {self._depth}, {self._image_depth}")
+        if not 0 < self._poll_period <= 1.0:
+            raise ReplayError(f"poll_period must be in (0, 1] s, got {self._poll_period}")
         self.path = Path(out or default_output())
         self.storage = storage
         self._topics = [t if t.startswith("/") else "/" + t for t in topics]
@@ -171,8 +257,10 @@ class BagRecorder(Node):
         except WriterError as err:
             raise ReplayError(f"cannot create bag {self.path}: {err}") from None
         self._connections: dict[str, object] = {}
-        self._stats: dict[str, TopicStats] = {}
+        self._recorded: dict[str, _Topic] = {}
         self._subs: dict[str, object] = {}
+        self._active: tuple[_Topic, ...] = ()  # what the reader thread polls (replaced, never mutated)
+        self._warned: set[str] = set()
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._error: BaseException | None = None
         self._closed = False
@@ -186,6 +274,17 @@ class BagRecorder(Node):
             raise ReplayError(f"cannot create bag {self.path}: {self._error}")
         self._t0 = time.monotonic()
         self._last_receive = self._t0
+        # The subscriptions' own node: never spun by an executor, emptied by the reader thread.
+        self._readers = rclpy.create_node(f"{self.get_name()}_readers", namespace=self.get_namespace(),
+                                          context=self.context, start_parameter_services=False)
+        self._stop_reading = threading.Event()
+        self._reader = threading.Thread(target=self._read_loop, name="finray_recorder_reader", daemon=True)
+        self._reader.start()
+        # the known topics now, with their known types: matched from a producer's first sample
+        known = self._topics if self._topics else [t for t in SUITE_TOPIC_TYPES if self._pattern.match(t)]
+        for name in known:
+            if name in SUITE_TOPIC_TYPES:
+                self._subscribe(name, SUITE_TOPIC_TYPES[name], None)
         self.discover()
         self._discovery_timer = self.create_timer(period, self.discover)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -210,9 +309,9 @@ class BagRecorder(Node):
         return sorted(self._subs)
 
     def stats(self) -> dict[str, TopicStats]:
-        """Per-topic received / written counters (a copy)."""
+        """Per-topic counters (a copy) of the topics that received at least one message."""
         with self._lock:
-            return {k: TopicStats(v.msgtype, v.received, v.written) for k, v in self._stats.items()}
+            return {k: TopicStats(**vars(t.stats)) for k, t in self._recorded.items() if t.registered}
 
     @property
     def idle_time(self) -> float:
@@ -220,20 +319,28 @@ class BagRecorder(Node):
         return time.monotonic() - self._last_receive
 
     def _publish_diagnostics(self) -> None:
-        """/diagnostics at 1 Hz: topics, received / written counts, queue length, writer errors."""
+        """/diagnostics at 1 Hz: topics, counts, queue length, peak backlog, writer errors."""
         stats = self.stats()
         received = sum(v.received for v in stats.values())
         written = sum(v.written for v in stats.values())
         st = DiagnosticStatus(name=f"{self.get_name()}: bag recorder", hardware_id=str(self.path))
+        near = [k for k, v in stats.items() if v.peak_backlog > self._depth_of(v.msgtype) // 2]
         if self._error is not None:
             st.level, st.message = DiagnosticStatus.ERROR, f"writing failed: {self._error}"
         elif not stats:
             st.level, st.message = DiagnosticStatus.WARN, "no topic to record yet"
+        elif near:
+            st.level, st.message = DiagnosticStatus.WARN, (
+                f"recording {len(stats)} topics; backlog over half the history depth on {', '.join(near)}")
         else:
             st.level, st.message = DiagnosticStatus.OK, f"recording {len(stats)} topics"
+        peak = max((v.peak_backlog for v in stats.values()), default=0)
+        lag = max((v.max_lag for v in stats.values()), default=0.0)
         st.values = [KeyValue(key="storage", value=self.storage), KeyValue(key="topics", value=str(len(stats))),
                      KeyValue(key="received", value=str(received)), KeyValue(key="written", value=str(written)),
-                     KeyValue(key="queued", value=str(received - written))]
+                     KeyValue(key="queued", value=str(received - written)),
+                     KeyValue(key="peak backlog", value=str(peak)),
+                     KeyValue(key="max lag [s]", value=f"{lag:.3f}")]
         msg = DiagnosticArray(status=[st])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
@@ -242,12 +349,27 @@ class BagRecorder(Node):
     def _wanted(self, name: str) -> bool:
         return name in self._topics if self._topics else bool(self._pattern.match(name))
 
+    def _depth_of(self, msgtype: str) -> int:
+        return self._image_depth if msgtype in IMAGE_TYPES else self._depth
+
     def discover(self) -> None:
-        """Subscribe to every wanted topic that has a publisher and is not subscribed yet."""
+        """Subscribe to every wanted topic that has a publisher and is not subscribed yet.
+
+        Topics subscribed at start with their known type are checked against the graph: a
+        publisher of another type cannot match them, which is logged once.
+        """
         if self._closed:
             return
         for name, types in self.get_topic_names_and_types():
-            if name in self._subs or not self._wanted(name):
+            if not self._wanted(name):
+                continue
+            if name in self._subs:
+                rec = self._recorded.get(name)
+                if rec is not None and rec.msgtype not in types and name not in self._warned:
+                    self._warned.add(name)
+                    self.get_logger().warning(
+                        f"{name}: recording type {rec.msgtype}, but the graph has {types}; "
+                        "publishers of another type are not recorded")
                 continue
             if len(types) > 1:
                 self.get_logger().warning(f"{name} has several types {types}; recording {types[0]}")
@@ -256,32 +378,84 @@ class BagRecorder(Node):
                 continue  # only subscribers so far: wait for a publisher to match its QoS
             self._subscribe(name, types[0], [p.qos_profile for p in pubs], pubs[0].topic_type_hash)
 
-    def _subscribe(self, topic: str, msgtype: str, offered: list[QoSProfile], type_hash) -> None:
+    def _subscribe(self, topic: str, msgtype: str, offered: list[QoSProfile] | None, type_hash=None) -> None:
+        """Subscribe raw; ``offered`` None: before any publisher (QoS looked up at the first message)."""
         try:
             cls = _message_class(msgtype)
         except (ImportError, AttributeError, ValueError) as err:
             self.get_logger().error(f"cannot record {topic}: type {msgtype} not importable ({err})")
             self._subs[topic] = None
             return
-        msgdef = rihs01 = None
+        rec = _Topic(topic, msgtype, offered)
         if msgtype not in self._typestore.fielddefs:
             # Unknown to rosbags: keep the bag readable by ros2 bag with the graph's hash.
-            msgdef, rihs01 = "", str(getattr(type_hash, "value", "") or "")
             self.get_logger().warning(f"{topic}: {msgtype} has no definition here; bag holds its hash only")
+            rec.msgdef, rec.rihs01 = "", str(getattr(type_hash, "value", "") or "")
+        self._recorded[topic] = rec
+        rec.sub = self._readers.create_subscription(
+            cls, topic, _never_called, _matched_qos(offered or [], self._depth_of(msgtype)), raw=True)
+        self._subs[topic] = rec.sub
+        self._active = (*self._active, rec)
+        self.get_logger().info(f"recording {topic} [{msgtype}]"
+                               + (" (subscribed before its publishers)" if offered is None else ""))
+
+    def _register(self, rec: _Topic) -> None:
+        """Queue the bag connection of a topic (before its first message), with the offered QoS."""
+        offered = rec.offered
+        if offered is None:
+            offered = [p.qos_profile for p in self._readers.get_publishers_info_by_topic(rec.name)]
+        self._queue.put(("connection", rec.name, rec.msgtype, [_to_bag_qos(q) for q in offered],
+                         rec.msgdef, rec.rihs01))
         with self._lock:
-            self._stats[topic] = TopicStats(msgtype)
-        self._queue.put(("connection", topic, msgtype, [_to_bag_qos(q) for q in offered], msgdef, rihs01))
+            rec.registered = True
 
-        def callback(data: bytes, info: dict, topic: str = topic) -> None:
-            stamp = info.get("received_timestamp") or time.time_ns()
+    def _take(self, rec: _Topic) -> int:
+        """Take every message waiting in one topic's reader; queue them as one batch."""
+        sub = rec.sub
+        handle, msg_type = sub.handle, sub.msg_type
+        batch = []
+        with handle:
+            while len(batch) < MAX_BATCH:
+                got = handle.take_message(msg_type, True)  # what rclpy's executor calls, raw
+                if got is None:
+                    break
+                batch.append((got[1].get("received_timestamp") or time.time_ns(), got[0]))
+        if not batch:
+            return 0
+        if not rec.registered:
+            self._register(rec)
+        n = len(batch)
+        st = rec.stats
+        st.received += n
+        if n > st.peak_backlog:
+            st.peak_backlog = n
+        lag = (time.time_ns() - batch[0][0]) * 1e-9
+        if lag > st.max_lag:
+            st.max_lag = lag
+        self._queue.put((rec, batch))
+        return n
+
+    def _take_all(self) -> bool:
+        """One pass over every subscription; True if a reader may hold more (a full batch)."""
+        got = more = 0
+        for rec in self._active:
+            n = self._take(rec)
+            got += n
+            more |= n >= MAX_BATCH
+        if got:
             self._last_receive = time.monotonic()
-            with self._lock:
-                self._stats[topic].received += 1
-            self._queue.put((topic, int(stamp), data))
+        return bool(more)
 
-        self._subs[topic] = self.create_subscription(
-            cls, topic, callback, _matched_qos(offered, self._depth), raw=True)
-        self.get_logger().info(f"recording {topic} [{msgtype}]")
+    def _read_loop(self) -> None:
+        """The reader thread: empty every subscription each ``poll_period``, once more at the end."""
+        try:
+            while not self._stop_reading.wait(0.0 if self._take_all() else self._poll_period):
+                pass
+            while self._take_all():
+                pass
+        except BaseException as err:  # noqa: BLE001 - surfaced by done / diagnostics / close()
+            self._error = self._error or err
+            self.get_logger().error(f"reading the subscriptions failed: {err!r}")
 
     # ------------------------------------------------------------------ writing
     def _write_loop(self) -> None:
@@ -310,10 +484,12 @@ class BagRecorder(Node):
                         topic, msgtype, typestore=self._typestore, msgdef=msgdef, rihs01=rihs01,
                         offered_qos_profiles=qos)
                     continue
-                topic, stamp, data = item
-                writer.write(self._connections[topic], stamp, data)
-                with self._lock:
-                    self._stats[topic].written += 1
+                rec, batch = item
+                conn = self._connections[rec.name]
+                write = writer.write
+                for stamp, data in batch:
+                    write(conn, int(stamp), data)
+                rec.stats.written += len(batch)
             except BaseException as err:  # noqa: BLE001 - reported by close()
                 self._error = err
 
@@ -328,15 +504,18 @@ class BagRecorder(Node):
         self._closed = True
         self.destroy_timer(self._discovery_timer)
         self.destroy_timer(self._diag_timer)
+        self._stop_reading.set()  # the reader takes what the histories still hold, then ends
+        self._reader.join()
         for sub in self._subs.values():
             if sub is not None:
-                self.destroy_subscription(sub)
+                self._readers.destroy_subscription(sub)
         self._queue.put(_STOP)
         self._thread.join()
         stats = self.stats()
         log = self.get_logger()
         for topic, s in sorted(stats.items()):
-            log.info(f"{topic}: received {s.received}, written {s.written}")
+            log.info(f"{topic}: received {s.received}, written {s.written} "
+                     f"(peak backlog {s.peak_backlog}, max lag {s.max_lag * 1e3:.0f} ms)")
         total_r = sum(s.received for s in stats.values())
         total_w = sum(s.written for s in stats.values())
         log.info(f"bag {self.path} closed: {total_w} of {total_r} received messages written")
@@ -351,10 +530,13 @@ class BagRecorder(Node):
             executor.spin_once(timeout_sec=0.01)
 
     def destroy_node(self) -> None:
-        """Close the bag (if still open), then destroy the node."""
+        """Close the bag (if still open), then destroy the node (and its reader node)."""
         try:
             self.close()
         finally:
+            readers = getattr(self, "_readers", None)
+            if readers is not None:
+                readers.destroy_node()
             super().destroy_node()
 
 

@@ -112,14 +112,19 @@ class BagSink:
                  frame_id: str = "finray_base", image_frame_id: str = "finray_camera") -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        from .bagtypes import finray_typestore
+        from finray_model.bagtypes import suite_typestore
+        from finray_model.replay.errors import ReplayError
+
         plugins = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
         if storage not in plugins:
             raise TrackerError(f"bag storage must be one of {sorted(plugins)}, got {storage!r}")
         self.path = Path(path)
         if self.path.exists():
             raise TrackerError(f"bag output {self.path} already exists (rosbag2 writes a new directory)")
-        self.ts = finray_typestore()
+        try:  # Jazzy types + finray_interfaces from the .msg files (shared with the recorder and replay)
+            self.ts = suite_typestore()
+        except ReplayError as err:
+            raise TrackerError(str(err)) from None
         self.frame_id = frame_id
         self.image_frame_id = image_frame_id
         self.debug_images = debug_images

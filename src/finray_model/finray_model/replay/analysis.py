@@ -37,6 +37,7 @@ import numpy as np
 
 from finray_model.convert import load_cell_from_wrench, stamp_ns
 from finray_model.estimator import FIDELITIES, Estimate, Estimator, Sample, TrackedAngles
+from finray_model.replay.cdr import decode_columns
 from finray_model.replay.errors import ReplayError
 from finray_model.replay.reader import BagReader
 
@@ -170,14 +171,19 @@ def read_streams(bag: BagReader, *, n_joints: int | None = None, progress: bool 
     wr_rows: list[tuple[int, float]] = []
     recorded_scene = None
     typ = {t: s.msgtype for t, s in bag.topics.items()}
+    daq_raw: list[bytes] = []
+    daq_bag_ns: list[int] = []
+    daq_type = None
     it = bag.raw_messages(wanted)
     for conn, bag_ns, data in _progress(it, total, "reading", progress):
         topic = conn.topic
+        if topic == TOPICS["daq"] and topic == torque_topic:  # decoded all at once below
+            daq_raw.append(data)
+            daq_bag_ns.append(bag_ns)
+            daq_type = conn.msgtype
+            continue
         msg = bag.deserialize(data, conn.msgtype, topic)
-        if topic == TOPICS["daq"] and topic == torque_topic:
-            daq_rows.append((_stamp(msg, bag_ns), int(msg.seq), float(msg.motor_torque),
-                             float(msg.load_cell_force) if msg.load_cell_fresh else math.nan, int(msg.status)))
-        elif topic == torque_topic:  # motor joint states: effort = torque
+        if topic == torque_topic:  # motor joint states: effort = torque
             if len(msg.effort):
                 daq_rows.append((_stamp(msg, bag_ns), len(daq_rows), float(msg.effort[0]), math.nan, 0))
         elif topic == tracker_topic:
@@ -190,27 +196,27 @@ def read_streams(bag: BagReader, *, n_joints: int | None = None, progress: bool 
         for conn, _, data in bag.raw_messages([estimate_topic]):
             recorded_scene = str(bag.deserialize(data, conn.msgtype, estimate_topic).scene) or None
             break
-    if not daq_rows:
+    if daq_raw:
+        t_all, seq_all, tq_all, ld_all, st_all = _daq_columns(bag, daq_type, daq_raw, daq_bag_ns)
+    else:  # motor joint states (or nothing)
+        t_all = np.array([r[0] for r in daq_rows], dtype=np.int64)
+        seq_all = np.array([r[1] for r in daq_rows], dtype=np.int64)
+        tq_all = np.array([r[2] for r in daq_rows], dtype=float)
+        ld_all = np.array([r[3] for r in daq_rows], dtype=float)
+        st_all = np.array([r[4] for r in daq_rows], dtype=np.int64)
+    if not t_all.size:
         raise ReplayError(f"bag {bag.path}: {torque_topic} has no usable samples (no motor torque)")
     warnings: list[str] = []
-    arr = np.array([r[0] for r in daq_rows], dtype=np.int64)
-    order = np.argsort(arr, kind="stable")
-    seq = np.array([r[1] for r in daq_rows], dtype=np.int64)[order]
-    keep = np.ones(order.size, dtype=bool)
+    order = np.argsort(t_all, kind="stable")
     if torque_topic == TOPICS["daq"]:
-        _, first = np.unique(seq, return_index=True)
-        keep[:] = False
+        _, first = np.unique(seq_all[order], return_index=True)
+        keep = np.zeros(order.size, dtype=bool)
         keep[first] = True
         if (~keep).sum():
             warnings.append(f"{(~keep).sum()} repeated DAQ sequence numbers dropped")
-    order = order[keep]
-    daq = DaqStream(
-        t_ns=arr[order],
-        seq=np.array([daq_rows[i][1] for i in order], dtype=np.int64),
-        torque=np.array([daq_rows[i][2] for i in order]),
-        load=np.array([daq_rows[i][3] for i in order]),
-        status=np.array([daq_rows[i][4] for i in order], dtype=np.int64),
-        topic=torque_topic)
+        order = order[keep]
+    daq = DaqStream(t_ns=t_all[order], seq=seq_all[order], torque=tq_all[order], load=ld_all[order],
+                    status=st_all[order], topic=torque_topic)
     gaps = np.diff(daq.seq) if torque_topic == TOPICS["daq"] else np.zeros(0)
     if gaps.size and np.any(gaps > 1):
         warnings.append(f"{int((gaps[gaps > 1] - 1).sum())} DAQ samples missing (sequence gaps)")
@@ -246,6 +252,33 @@ def read_streams(bag: BagReader, *, n_joints: int | None = None, progress: bool 
         o = np.argsort(t, kind="stable")
         load = LoadStream(t[o], np.array([r[1] for r in wr_rows])[o], f"{wrench_topic} (force.z)")
     return Streams(daq, tracker, load, recorded_scene, warnings)
+
+
+#: DaqSample fields the replay uses.
+_DAQ_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "seq", "motor_torque", "load_cell_force",
+               "load_cell_fresh", "status")
+
+
+def _daq_columns(bag: BagReader, msgtype: str, raws: list[bytes], bag_ns: list[int]):
+    """(stamp, seq, torque, load or NaN, status) arrays of the DAQ messages: columnar
+    (replay/cdr.py) when the type is flat, else one message at a time."""
+    cols = None
+    if msgtype not in bag.type_sources.missing:
+        cols = decode_columns(bag.typestore, msgtype, raws, _DAQ_FIELDS)
+    if cols is None:
+        msgs = [bag.deserialize(data, msgtype, TOPICS["daq"]) for data in raws]
+        cols = {"header.stamp.sec": np.array([m.header.stamp.sec for m in msgs], dtype=np.int64),
+                "header.stamp.nanosec": np.array([m.header.stamp.nanosec for m in msgs], dtype=np.int64),
+                "seq": np.array([m.seq for m in msgs], dtype=np.int64),
+                "motor_torque": np.array([m.motor_torque for m in msgs], dtype=float),
+                "load_cell_force": np.array([m.load_cell_force for m in msgs], dtype=float),
+                "load_cell_fresh": np.array([bool(m.load_cell_fresh) for m in msgs]),
+                "status": np.array([m.status for m in msgs], dtype=np.int64)}
+    stamp = cols["header.stamp.sec"].astype(np.int64) * 1_000_000_000 + cols["header.stamp.nanosec"].astype(np.int64)
+    stamp = np.where(stamp > 0, stamp, np.asarray(bag_ns, dtype=np.int64))  # a zero stamp: the bag's time
+    load = np.where(cols["load_cell_fresh"] != 0, cols["load_cell_force"].astype(float), math.nan)
+    return (stamp, cols["seq"].astype(np.int64), cols["motor_torque"].astype(float), load,
+            cols["status"].astype(np.int64))
 
 
 def _joint_index(names: Sequence[str], size: int, n: int) -> np.ndarray:
@@ -336,6 +369,17 @@ def run_estimator(streams: Streams, make_estimator: Callable[..., Estimator], *,
     else:
         raise ReplayError(f"unknown source {source!r}")
     S, n = d_idx.size, est.chain.n
+    est.warm_kernels()  # numba: loaded once per process (per argument types), not part of the timing
+    if source == "sensorless" and fidelity == "quasi_static" and not keep:
+        # the fast path: the same solves as Estimator.update, straight into arrays
+        start = time.perf_counter()
+        cpu0 = time.process_time()
+        b = est.sensorless_batch(daq.t_ns[d_idx], daq.seq[d_idx], daq.torque[d_idx], daq.status[d_idx])
+        wall = time.perf_counter() - start
+        cpu = time.process_time() - cpu0
+        return RunResult(fidelity, source, d_idx, f_idx, b.stamp_ns, b.theta, b.contact_force,
+                         b.contact_force_sigma, b.in_contact, b.converged, b.valid, b.solve_time, b.iterations,
+                         wall, [fidelity], None, cpu)
     theta = np.full((S, n), np.nan)
     force = np.full((S, 2), np.nan)
     sig = np.full(S, np.nan)
@@ -672,13 +716,15 @@ def replay(bag: BagReader, scene: Any, *, fidelities: Iterable[str] = ("quasi_st
         table_window: "peak" or "all" (see :func:`table_vi`).
         estimator_options: extra keyword arguments of :class:`Estimator`.
     """
-    t_start = time.perf_counter()
-    cpu_start = time.process_time()
     fidelities = list(fidelities)
     for f in fidelities:
         if f not in FIDELITIES:
             raise ReplayError(f"unknown fidelity {f!r}; choose from {FIDELITIES}")
     opts = dict(estimator_options or {})
+    # numba loads its compiled kernels once per process (per argument types): not part of the timing
+    Estimator.from_scene(scene, **opts).warm_kernels()
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
     n = scene.chain.n
     if streams is None:
         streams = read_streams(bag, n_joints=n, progress=progress)

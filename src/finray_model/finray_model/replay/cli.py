@@ -109,7 +109,7 @@ def _scene(name: str | None, recorded: str | None):
 def run(opts: argparse.Namespace, out=None) -> int:
     """Run the replay for parsed options; returns the exit status (messages to ``out``, default stdout)."""
     out = sys.stdout if out is None else out
-    from finray_model.replay.analysis import read_streams, replay
+    from finray_model.replay.analysis import replay
     from finray_model.replay.reader import open_bag
     from finray_model.replay.report import write_report
     from finray_model.replay.writebag import merge_estimates, write_model_bag
@@ -133,14 +133,15 @@ def run(opts: argparse.Namespace, out=None) -> int:
                     recorded = str(bag.deserialize(data, conn.msgtype, conn.topic).scene) or None
                     break
         scene, note = _scene(opts.scene, recorded)
-        streams = read_streams(bag, n_joints=scene.chain.n, progress=progress)
-        if note:
-            streams.warnings.append(note)
+        # replay() reads the streams itself: its real-time factor counts reading the bag too
         result = replay(bag, scene, fidelities=fidelities, fused=not opts.no_fused, every=opts.every,
                         keep_estimates=opts.write_bag is not None, progress=progress, max_gap=opts.max_gap,
-                        table_window=opts.table_window, streams=streams,
+                        table_window=opts.table_window,
                         estimator_options={"torque_sigma": opts.torque_sigma, "tracker_sigma": opts.tracker_sigma,
                                            "max_tracker_age": opts.max_tracker_age})
+        if note:
+            result.streams.warnings.append(note)
+            result.warnings.append(note)
         written = None
         if opts.write_bag is not None:
             primary = result.runs[0].estimates or []

@@ -239,13 +239,13 @@ def _plots(res: ReplayResult, out: Path) -> list[Path]:
     for key, a in res.angles.items():
         e = a.error[np.isfinite(a.error)]
         if e.size:
-            a1.hist(e, bins=40, alpha=0.5, label=key)
+            a1.hist(e, bins=40, alpha=0.5, label=key, histtype="stepfilled")
     a1.set_xlabel("predicted − tracked angle [rad]")
     a1.set_ylabel("count")
     a1.set_title("angle errors (all links)")
     for key, f in res.forces.items():
         if f.n:
-            a2.hist(f.error, bins=40, alpha=0.5, label=key)
+            a2.hist(f.error, bins=40, alpha=0.5, label=key, histtype="stepfilled")
     a2.set_xlabel("estimated − load cell [N]")
     a2.set_title("force errors")
     for ax in (a1, a2):
