@@ -37,7 +37,8 @@ def test_hadolint_catches_a_bad_dockerfile(tmp_path):
 
 def test_dockerfile_builds_the_workspace_with_colcon_on_ros_jazzy():
     text = (DOCKER / "Dockerfile").read_text()
-    assert text.splitlines()[2].startswith("FROM ros:jazzy")
+    froms = [line for line in text.splitlines() if line.startswith("FROM ")]
+    assert froms and all(line.startswith("FROM ros:jazzy") for line in froms)
     assert "colcon build" in text and "source /opt/ros/jazzy/setup.bash" in text
     assert (DOCKER / "entrypoint.sh").stat().st_mode & 0o111
 
