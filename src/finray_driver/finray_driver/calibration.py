@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import yaml
@@ -584,48 +584,49 @@ def _base(args) -> Calibration:
     return load_calibration(args.base) if args.base else load_calibration(default_calibration_path())
 
 
+def _report_and_save(args, fit, title: str, key: str, comment: str,
+                     table: Callable[[], tuple[list[tuple[str, str]], str]], **fields: float) -> int:
+    """The fit -> print -> save flow of ``motor`` and ``load-cell``: print ``fit``'s status; if it
+    succeeded, print its parameters (``table()`` gives the parameter rows and the RMSE text), store
+    its report under ``fits[key]`` and ``fields`` in the base calibration, and save it.  Returns the
+    exit code (3 = the fit failed)."""
+    print(f"{title} ({args.data}): {fit.status}: {fit.message}")
+    if not fit.success:
+        return 3
+    params, rmse = table()
+    _print_table([*params,
+                  ("r_squared", f"{fit.r_squared:.6f}"),
+                  ("rmse", rmse),
+                  ("points", f"{fit.n} (dof {fit.dof})")])
+    base = _base(args)
+    fits = dict(base.fits)
+    fits[key] = fit.report() | {"data": str(args.data)}
+    cal = replace(base, fits=fits, **fields)
+    out = save_calibration(cal, args.output, comment=f"{comment} from {args.data}")
+    print(f"wrote {out}")
+    return 0
+
+
 def _cmd_motor(args) -> int:
     known, measured, sigma = read_pairs(args.data, "motor", lever_arm=args.lever_arm, g=args.g)
     fit = fit_motor(known, measured, current_sigma=sigma)
-    print(f"motor torque constant fit ({args.data}): {fit.status}: {fit.message}")
-    if not fit.success:
-        return 3
-    _print_table([
-        ("torque_constant", f"{fit.torque_constant:.6g} +- {fit.torque_constant_sigma:.2g} N m/A"),
-        ("torque_offset", f"{fit.torque_offset:.6g} +- {fit.torque_offset_sigma:.2g} N m"),
-        ("r_squared", f"{fit.r_squared:.6f}"),
-        ("rmse", f"{fit.rmse_current:.3g} A = {fit.rmse_torque:.3g} N m"),
-        ("points", f"{fit.n} (dof {fit.dof})"),
-    ])
-    base = _base(args)
-    fits = dict(base.fits)
-    fits["motor"] = fit.report() | {"data": str(args.data)}
-    cal = replace(base, torque_constant=fit.torque_constant, torque_offset=fit.torque_offset, fits=fits)
-    out = save_calibration(cal, args.output, comment=f"motor fit from {args.data}")
-    print(f"wrote {out}")
-    return 0
+    return _report_and_save(
+        args, fit, "motor torque constant fit", "motor", "motor fit",
+        lambda: ([("torque_constant", f"{fit.torque_constant:.6g} +- {fit.torque_constant_sigma:.2g} N m/A"),
+                  ("torque_offset", f"{fit.torque_offset:.6g} +- {fit.torque_offset_sigma:.2g} N m")],
+                 f"{fit.rmse_current:.3g} A = {fit.rmse_torque:.3g} N m"),
+        torque_constant=fit.torque_constant, torque_offset=fit.torque_offset)
 
 
 def _cmd_load_cell(args) -> int:
     known, measured, sigma = read_pairs(args.data, "load_cell", g=args.g)
     fit = fit_load_cell(known, measured, raw_sigma=sigma)
-    print(f"load cell fit ({args.data}): {fit.status}: {fit.message}")
-    if not fit.success:
-        return 3
-    _print_table([
-        ("tare", f"{fit.tare:.6g} +- {fit.tare_sigma:.2g} counts"),
-        ("scale", f"{fit.scale:.6g} +- {fit.scale_sigma:.2g} N/count"),
-        ("r_squared", f"{fit.r_squared:.6f}"),
-        ("rmse", f"{fit.rmse_counts:.3g} counts = {fit.rmse_force:.3g} N"),
-        ("points", f"{fit.n} (dof {fit.dof})"),
-    ])
-    base = _base(args)
-    fits = dict(base.fits)
-    fits["load_cell"] = fit.report() | {"data": str(args.data)}
-    cal = replace(base, load_cell_tare=fit.tare, load_cell_scale=fit.scale, fits=fits)
-    out = save_calibration(cal, args.output, comment=f"load-cell fit from {args.data}")
-    print(f"wrote {out}")
-    return 0
+    return _report_and_save(
+        args, fit, "load cell fit", "load_cell", "load-cell fit",
+        lambda: ([("tare", f"{fit.tare:.6g} +- {fit.tare_sigma:.2g} counts"),
+                  ("scale", f"{fit.scale:.6g} +- {fit.scale_sigma:.2g} N/count")],
+                 f"{fit.rmse_counts:.3g} counts = {fit.rmse_force:.3g} N"),
+        load_cell_tare=fit.tare, load_cell_scale=fit.scale)
 
 
 def _cmd_record(args) -> int:

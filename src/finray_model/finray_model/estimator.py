@@ -45,7 +45,7 @@ import numpy as np
 from numba import njit
 
 from finray_model.frem.chain import Chain
-from finray_model.frem.kernels import INFO_COLS, LOAD_JOINT_TORQUE, residual_and_tangent, solve_static
+from finray_model.frem.kernels import INFO_COLS, LOAD_JOINT_TORQUE, lu_solve, residual_and_tangent, solve_static
 from finray_model.frem.loads import Contact, FremError, Load, MotorTorque
 from finray_model.frem.statics import EquilibriumResult, StaticProblem
 
@@ -157,39 +157,65 @@ class Estimate:
 # ====================================================================== fused estimate
 @njit(cache=True)
 def _solve_small(A, b):
-    """Solve A x = b (A square, tiny) by Gaussian elimination with partial pivoting; (x, ok)."""
-    m = b.size
-    M = A.copy()
-    x = b.copy()
-    for col in range(m):
-        piv = col
-        big = abs(M[col, col])
-        for r in range(col + 1, m):
-            if abs(M[r, col]) > big:
-                big = abs(M[r, col])
-                piv = r
-        if not big > 1e-300:
-            return x, False
-        if piv != col:
-            for cc in range(m):
-                tmp = M[col, cc]
-                M[col, cc] = M[piv, cc]
-                M[piv, cc] = tmp
-            tmp = x[col]
-            x[col] = x[piv]
-            x[piv] = tmp
-        for r in range(col + 1, m):
-            f = M[r, col] / M[col, col]
-            if f != 0.0:
-                for cc in range(col, m):
-                    M[r, cc] -= f * M[col, cc]
-                x[r] -= f * x[col]
-    for r in range(m - 1, -1, -1):
-        acc = x[r]
-        for cc in range(r + 1, m):
-            acc -= M[r, cc] * x[cc]
-        x[r] = acc / M[r, r]
-    return x, True
+    """Solve A x = b (A square, tiny) by Gaussian elimination with partial pivoting; (x, ok).
+
+    No row equilibration; singular when a pivot is not finite or not > 1e-300.
+    """
+    return lu_solve(A, b, 1e-300, False)
+
+
+@njit(cache=True)
+def _gn_update(A, b, theta, lam, active, lam_scale, xtol, max_step):
+    """One Gauss-Newton step of :func:`fuse` from the normal equations A x = -b, applied to theta
+    and the closed contacts' lam in place (the joint-angle part limited to ``max_step``).
+
+    Returns 2 if A is singular or the step not finite, 0 if the step was below ``xtol`` with every
+    lam >= 0 (converged), 1 to iterate on -- after opening the closed contact with the most
+    negative lam when a small step left some lam < 0.
+    """
+    n = theta.size
+    step, ok = _solve_small(A, -b)
+    if not ok or not np.all(np.isfinite(step)):
+        return 2
+    big = np.abs(step[:n]).max()
+    if big > max_step:
+        step *= max_step / big
+    ai = np.flatnonzero(active)
+    theta += step[:n]
+    for a in range(ai.size):
+        lam[ai[a]] += step[n + a]
+    m2 = np.abs(step[n:]).max() * lam_scale if ai.size else 0.0
+    small = max(big, m2) < xtol
+    if ai.size and small:
+        worst = ai[0]
+        for a in range(ai.size):
+            if lam[ai[a]] < lam[worst]:
+                worst = ai[a]
+        if lam[worst] < 0:  # lam >= 0: open this contact, keep iterating
+            active[worst] = False
+            lam[worst] = 0.0
+            return 1
+    if small:
+        return 0
+    return 1
+
+
+@njit(cache=True)
+def _multiplier_sigmas(A, n, active):
+    """sigma_lam of every contact at the fused optimum: sqrt of the lam diagonal of (J^T J)^-1 for
+    the closed contacts (NaN where the normal matrix ``A`` is singular), 0 for the open ones."""
+    msig = np.full(active.size, np.nan)
+    ai = np.flatnonzero(active)
+    for c in range(active.size):
+        if not active[c]:
+            msig[c] = 0.0
+    for a in range(ai.size):
+        e = np.zeros(A.shape[0])
+        e[n + a] = 1.0
+        x, ok = _solve_small(A, e)
+        if ok:
+            msig[ai[a]] = np.sqrt(max(x[n + a], 0.0))
+    return msig
 
 
 @njit(cache=True)
@@ -323,10 +349,13 @@ def _packed(problem: StaticProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """The static problem's packed load table, contact table and solver parameters (as its
     compiled kernels take them), or None if this StaticProblem does not have them (then the
     callers take the plain Python path through its public methods)."""
-    arrays = (getattr(problem, "_loads", None), getattr(problem, "_contacts", None), getattr(problem, "_params", None))
-    if not all(isinstance(a, np.ndarray) for a in arrays) or getattr(problem, "_no_equilibrium", "") is not None:
+    packed = getattr(problem, "packed", None)
+    if not callable(packed):
         return None
-    return arrays  # type: ignore[return-value]
+    p = packed()
+    if p.no_equilibrium is not None:
+        return None
+    return p.loads, p.contacts, p.params
 
 
 def _fuse_python(problem, motor_torque, tracked, theta, lam, active, wt, wrv, wg, lam_scale, *, xtol, max_iter,
@@ -344,37 +373,15 @@ def _fuse_python(problem, motor_torque, tracked, theta, lam, active, wt, wrv, wg
         if not math.isfinite(cost):
             status = 3
             break
-        step, ok = _solve_small(A, -b)
-        if not ok or not np.all(np.isfinite(step)):
-            status = 2
-            break
-        big = float(np.abs(step[:n]).max())
-        if big > max_step:
-            step *= max_step / big
-        ai = np.flatnonzero(active)
-        theta += step[:n]
-        lam[ai] += step[n:]
-        small = max(big, float(np.abs(step[n:]).max()) * lam_scale if ai.size else 0.0) < xtol
-        if ai.size and small and lam[ai].min() < 0:
-            worst = ai[int(np.argmin(lam[ai]))]  # lam >= 0: open this contact, keep iterating
-            active[worst] = False
-            lam[worst] = 0.0
-            continue
-        if small:
-            status = 0
+        code = _gn_update(A, b, theta, lam, active, lam_scale, xtol, max_step)
+        if code != 1:
+            status = code
             break
     R, T, G, gaps = problem.residual(theta, lam, active, motor_torque=motor_torque)
     msig = np.full(lam.size, np.nan)
     if status == 0:
         A, _, cost = _gn_normal(R, T, G, gaps, active, theta, tracked, wt, wrv, wg)
-        ai = np.flatnonzero(active)
-        msig[~active] = 0.0
-        for a, c in enumerate(ai):  # sigma_lam = sqrt of the lam diagonal of (J^T J)^-1
-            e = np.zeros(A.shape[0])
-            e[n + a] = 1.0
-            x, ok = _solve_small(A, e)
-            if ok:
-                msig[c] = math.sqrt(max(float(x[n + a]), 0.0))
+        msig = _multiplier_sigmas(A, n, active)
     return FusedResult(theta, lam, active, status == 0, status, _FUSE_MESSAGES[status], nit, float(cost),
                        float(np.abs(R).max()) if R.size else 0.0, msig)
 
@@ -397,46 +404,16 @@ def _fuse_core(lengths, base_offset, k, table, contacts, theta, lam, active, tra
         if not np.isfinite(cost):
             status = 3
             break
-        step, ok = _solve_small(A, -b)
-        if not ok or not np.all(np.isfinite(step)):
-            status = 2
-            break
-        big = np.abs(step[:n]).max()
-        if big > max_step:
-            step *= max_step / big
-        ai = np.flatnonzero(active)
-        theta += step[:n]
-        for a in range(ai.size):
-            lam[ai[a]] += step[n + a]
-        m2 = np.abs(step[n:]).max() * lam_scale if ai.size else 0.0
-        small = max(big, m2) < xtol
-        if ai.size and small:
-            worst = ai[0]
-            for a in range(ai.size):
-                if lam[ai[a]] < lam[worst]:
-                    worst = ai[a]
-            if lam[worst] < 0:  # lam >= 0: open this contact, keep iterating
-                active[worst] = False
-                lam[worst] = 0.0
-                continue
-        if small:
-            status = 0
+        code = _gn_update(A, b, theta, lam, active, lam_scale, xtol, max_step)
+        if code != 1:
+            status = code
             break
     R, _, T, G, info = residual_and_tangent(lengths, base_offset, k, table, contacts, 1.0, theta, lam, active)
     gaps = info[:, 0].copy()
     msig = np.full(lam.size, np.nan)
     if status == 0:
         A, _, cost = _gn_normal(R, T, G, gaps, active, theta, tracked, wt, wrv, wg)
-        ai = np.flatnonzero(active)
-        for c in range(lam.size):
-            if not active[c]:
-                msig[c] = 0.0
-        for a in range(ai.size):  # sigma_lam = sqrt of the lam diagonal of (J^T J)^-1
-            e = np.zeros(A.shape[0])
-            e[n + a] = 1.0
-            x, ok = _solve_small(A, e)
-            if ok:
-                msig[ai[a]] = np.sqrt(max(x[n + a], 0.0))
+        msig = _multiplier_sigmas(A, n, active)
     rn = np.abs(R).max() if R.size else 0.0
     return status, nit, cost, rn, msig
 
@@ -553,6 +530,8 @@ def _warmup() -> None:
     if not _WARM:
         _torque_sensitivity(np.eye(2), np.zeros((1, 2)), np.ones(1, dtype=np.bool_))
         _solve_small(np.eye(2), np.ones(2))
+        _multiplier_sigmas(np.eye(2), 1, np.ones(1, dtype=np.bool_))
+        _gn_update(np.eye(2), np.zeros(2), np.zeros(1), np.zeros(1), np.ones(1, dtype=np.bool_), 1.0, 1e-9, 0.2)
         _gn_normal(np.zeros(2), np.eye(2), np.zeros((1, 2)), np.zeros(1), np.ones(1, dtype=np.bool_),
                    np.zeros(2), np.array([0.0, np.nan]), np.ones(2), np.ones(2), 1.0)
         table = np.array([[LOAD_JOINT_TORQUE, 0, 0.0, 0.001, 0.0, 0.0]])

@@ -15,20 +15,18 @@ not measured in this frame), ``/finray/tracker/debug_image`` (annotated frame, w
 """
 from __future__ import annotations
 
-import sys
 import time
 
 import cv2
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from finray_interfaces.msg import TrackedMarker, TrackedMarkers
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 
+from ._node_main import run_node
 from .angles import MarkerLayout, default_config_dir
 from .camera import CameraModel, PlaneHomography
 from .errors import TrackerError
@@ -188,22 +186,7 @@ class TrackerNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrackerNode()
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
-    except ExternalShutdownException:
-        sys.exit(1)
-    except TrackerError as err:
-        print(f"tracker_node: {err}", file=sys.stderr)
-        sys.exit(1)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(TrackerNode, "tracker_node", args)
 
 
 if __name__ == "__main__":

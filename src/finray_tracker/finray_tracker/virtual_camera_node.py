@@ -9,21 +9,18 @@ by :class:`finray_tracker.virtual_camera.VirtualCamera`.
 """
 from __future__ import annotations
 
-import sys
 from typing import Callable, Sequence
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
+from ._node_main import run_node
 from .angles import MarkerLayout, default_config_dir
 from .camera import CameraModel, PlaneHomography
-from .errors import TrackerError
 from .image_msg import array_to_image_fields, from_bgr8
 from .virtual_camera import RenderOptions, VirtualCamera
 
@@ -111,22 +108,7 @@ class VirtualCameraNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VirtualCameraNode()
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
-    except ExternalShutdownException:
-        sys.exit(1)
-    except TrackerError as err:
-        print(f"virtual_camera_node: {err}", file=sys.stderr)
-        sys.exit(1)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(VirtualCameraNode, "virtual_camera_node", args)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ as :func:`.integrate.trbdf2`, so results agree to round-off-level differences; t
 with numba, evaluating the loads through the compiled kernel :func:`.kernels.generalized_force`
 (the one place the load equations are written).
 
-Linear algebra is a small LU written here (no LAPACK call: for these sizes it is faster and it
+Linear algebra is the small LU of :func:`.kernels.lu_factor` (no LAPACK call: for these sizes it is faster and it
 never starts BLAS threads, which on a busy 2-core machine cost 20x).  Used for up to 64 joints
 (beyond, the Python integrator's LAPACK LU wins).  Applicable when every load is a kernel load (joint torque, fixed-direction or follower force) or a
 penalty contact, and every signal is piecewise linear (Constant, Step, Ramp, Samples): they are
@@ -202,62 +202,6 @@ def _force(t, theta, lengths, b0, k, motor, tables, group_start, group_sig, crow
 
 
 @njit(cache=True)
-def _lu_factor(a):
-    """LU with partial pivoting of a copy of ``a`` (no LAPACK: single-threaded, no thread start-up).
-
-    Returns (lu, piv, ok); ok is False for a singular or non-finite matrix.
-    """
-    n = a.shape[0]
-    lu = a.copy()
-    piv = np.arange(n)
-    for col in range(n):
-        p = col
-        big = abs(lu[col, col])
-        for r in range(col + 1, n):
-            v = abs(lu[r, col])
-            if v > big:
-                big = v
-                p = r
-        if not (big > 0.0) or not math.isfinite(big):
-            return lu, piv, False
-        if p != col:
-            for c in range(n):
-                tmp = lu[col, c]
-                lu[col, c] = lu[p, c]
-                lu[p, c] = tmp
-            tp = piv[col]
-            piv[col] = piv[p]
-            piv[p] = tp
-        inv_p = 1.0 / lu[col, col]
-        for r in range(col + 1, n):
-            f = lu[r, col] * inv_p
-            lu[r, col] = f
-            if f != 0.0:
-                for c in range(col + 1, n):
-                    lu[r, c] -= f * lu[col, c]
-    return lu, piv, True
-
-
-@njit(cache=True)
-def _lu_solve(lu, piv, b):
-    n = b.size
-    x = np.empty(n)
-    for i in range(n):
-        x[i] = b[piv[i]]
-    for i in range(n):
-        acc = x[i]
-        for j in range(i):
-            acc -= lu[i, j] * x[j]
-        x[i] = acc
-    for i in range(n - 1, -1, -1):
-        acc = x[i]
-        for j in range(i + 1, n):
-            acc -= lu[i, j] * x[j]
-        x[i] = acc / lu[i, i]
-    return x
-
-
-@njit(cache=True)
 def _wrms(v, scale):
     acc = 0.0
     for i in range(v.size):
@@ -289,7 +233,7 @@ def _newton(t, z, bdiag, rhs, dh, lu, piv, jac, scale, tol, maxiter, faccon_in, 
         stats[5] += 1
         if not _finite(f):
             return z, f, False, 1.0
-        dz = -_lu_solve(lu, piv, bdiag * z - dh * f - rhs)
+        dz = -_k.lu_substitute(lu, piv, bdiag * z - dh * f - rhs)
         z = z + dz
         dzn = _wrms(dz, scale)
         if dz_old >= 0.0:
@@ -365,10 +309,10 @@ def _run(y0, bdiag, bounds, t_eval, rtol, atol, max_steps, maxiter, newton_tol, 
                 for p in range(idx.size):
                     for q in range(idx.size):
                         jaa[p, q] = jac[idx[p], idx[q]]
-                lu_a, piv_a, regular = _lu_factor(jaa)
+                lu_a, piv_a, regular = _k.lu_factor(jaa)
                 if not regular:
                     break
-                dy = _lu_solve(lu_a, piv_a, -fa)
+                dy = _k.lu_substitute(lu_a, piv_a, -fa)
                 for p in range(idx.size):
                     y[idx[p]] += min(0.5, max(-0.5, dy[p]))
             if not ok:
@@ -399,7 +343,7 @@ def _run(y0, bdiag, bounds, t_eval, rtol, atol, max_steps, maxiter, newton_tol, 
             last = t + step >= b - 1e-12 * max(1.0, abs(b))
             if last:
                 step = b - t
-            lu, piv, regular = _lu_factor(bmat - _D * step * jac)
+            lu, piv, regular = _k.lu_factor(bmat - _D * step * jac)
             if not regular:
                 return out_y, out_p, nout, SINGULAR, t, stats
             stats[2] += 1
@@ -428,7 +372,7 @@ def _run(y0, bdiag, bounds, t_eval, rtol, atol, max_steps, maxiter, newton_tol, 
                 stats[0] += 1
                 stats[1] += 1
                 continue
-            est = _lu_solve(lu, piv, 2.0 * _C_LTE * step * ((f1 - fg) / (1.0 - _GAMMA) - (fg - f0) / _GAMMA))
+            est = _k.lu_substitute(lu, piv, 2.0 * _C_LTE * step * ((f1 - fg) / (1.0 - _GAMMA) - (fg - f0) / _GAMMA))
             err = _wrms(est, atol + rtol * np.maximum(np.abs(y), np.abs(y1)))
             if not math.isfinite(err):
                 err = math.inf

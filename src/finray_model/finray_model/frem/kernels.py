@@ -286,53 +286,102 @@ def assemble(lengths, base_offset, k, loads, contacts, lf, theta, lam, active, t
 
 
 @njit(cache=True)
-def lu_solve(A, b):
-    """Solve A x = b by row-equilibrated LU with partial pivoting; returns (x, ok)."""
+def _lu_inplace(lu, piv, tol):
+    """LU with partial pivoting of square ``lu`` in place: P a = L U, unit-lower L stored below the
+    diagonal, U on and above it, row i of P a is row ``piv[i]`` of a (``piv`` starts as arange).
+
+    Returns False (``lu`` partly factored) as soon as a pivot |u_kk| is not finite or not > ``tol``.
+    """
+    n = lu.shape[0]
+    for col in range(n):
+        p = col
+        big = abs(lu[col, col])
+        for r in range(col + 1, n):
+            v = abs(lu[r, col])
+            if v > big:
+                big = v
+                p = r
+        if not (big > tol) or not np.isfinite(big):
+            return False
+        if p != col:
+            for c in range(n):
+                tmp = lu[col, c]
+                lu[col, c] = lu[p, c]
+                lu[p, c] = tmp
+            tp = piv[col]
+            piv[col] = piv[p]
+            piv[p] = tp
+        inv_p = 1.0 / lu[col, col]
+        for r in range(col + 1, n):
+            f = lu[r, col] * inv_p
+            lu[r, col] = f
+            if f != 0.0:
+                for c in range(col + 1, n):
+                    lu[r, c] -= f * lu[col, c]
+    return True
+
+
+@njit(cache=True)
+def lu_factor(a, tol=0.0):
+    """LU with partial pivoting of a copy of square ``a`` (no LAPACK: single-threaded, no BLAS
+    thread start-up; the one dense solver of the compiled code).
+
+    Returns (lu, piv, ok); ok is False for a singular or non-finite matrix (a pivot |u_kk| that is
+    not finite or not > ``tol``).  Solve with :func:`lu_substitute`.
+    """
+    lu = a.copy()
+    piv = np.arange(a.shape[0])
+    ok = _lu_inplace(lu, piv, tol)
+    return lu, piv, ok
+
+
+@njit(cache=True)
+def lu_substitute(lu, piv, b):
+    """x with A x = b from :func:`lu_factor`'s (lu, piv) of A (forward, then back substitution)."""
+    n = b.size
+    x = np.empty(n)
+    for i in range(n):
+        x[i] = b[piv[i]]
+    for i in range(n):
+        acc = x[i]
+        for j in range(i):
+            acc -= lu[i, j] * x[j]
+        x[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc -= lu[i, j] * x[j]
+        x[i] = acc / lu[i, i]
+    return x
+
+
+@njit(cache=True)
+def lu_solve(A, b, tol=1e-14, equilibrate=True):
+    """Solve A x = b by LU with partial pivoting; returns (x, ok).
+
+    With ``equilibrate`` the rows are first scaled to max |a_rc| = 1 (a zero row is singular); ok
+    is False when a pivot is not finite or not > ``tol`` (relative to the row scale when
+    equilibrated); x is then meaningless.
+    """
     m = b.size
     M = A.copy()
     x = b.copy()
-    for r in range(m):
-        s = 0.0
-        for c in range(m):
-            v = abs(M[r, c])
-            if v > s:
-                s = v
-        if s == 0.0:
-            return x, False
-        for c in range(m):
-            M[r, c] /= s
-        x[r] /= s
-    for col in range(m):
-        piv = col
-        big = abs(M[col, col])
-        for r in range(col + 1, m):
-            v = abs(M[r, col])
-            if v > big:
-                big = v
-                piv = r
-        if big <= 1e-14:
-            return x, False
-        if piv != col:
+    if equilibrate:
+        for r in range(m):
+            s = 0.0
             for c in range(m):
-                tmp = M[col, c]
-                M[col, c] = M[piv, c]
-                M[piv, c] = tmp
-            tmp = x[col]
-            x[col] = x[piv]
-            x[piv] = tmp
-        inv = 1.0 / M[col, col]
-        for r in range(col + 1, m):
-            f = M[r, col] * inv
-            if f != 0.0:
-                for c in range(col + 1, m):
-                    M[r, c] -= f * M[col, c]
-                x[r] -= f * x[col]
-    for r in range(m - 1, -1, -1):
-        s = x[r]
-        for c in range(r + 1, m):
-            s -= M[r, c] * x[c]
-        x[r] = s / M[r, r]
-    return x, True
+                v = abs(M[r, c])
+                if v > s:
+                    s = v
+            if s == 0.0:
+                return x, False
+            for c in range(m):
+                M[r, c] /= s
+            x[r] /= s
+    piv = np.arange(m)
+    if not _lu_inplace(M, piv, tol):
+        return x, False
+    return lu_substitute(M, piv, x), True
 
 
 @njit(cache=True)

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from .chain import Chain
 from .loads import (Contact, ContactPoint, FollowerForce, FremError, Load, MotorTorque,
                     PenaltyContact)
 
-__all__ = ["StaticProblem", "EquilibriumResult", "Stability", "solve_equilibrium",
+__all__ = ["StaticProblem", "PackedTables", "EquilibriumResult", "Stability", "solve_equilibrium",
            "STATUS_MESSAGES"]
 
 STATUS_CONTINUATION = 6
@@ -212,6 +212,22 @@ def _positive(name: str, value, allow_zero: bool = False) -> float:
     return v
 
 
+class PackedTables(NamedTuple):
+    """A :class:`StaticProblem`'s packed tables, as its compiled kernels take them (do not modify).
+
+    Attributes:
+        loads: load table (row 0 the motor torque; columns as in :mod:`.kernels`).
+        contacts: contact table (one row per unilateral contact).
+        params: solver parameters [rtol, atol, gap_tol, max_iter, max_step, max_active_set_changes].
+        no_equilibrium: why no equilibrium exists for any motor torque, or None.
+    """
+
+    loads: np.ndarray
+    contacts: np.ndarray
+    params: np.ndarray
+    no_equilibrium: str | None
+
+
 class StaticProblem:
     """A chain with its loads and contacts, packed once; ``solve`` many times (warm starts).
 
@@ -277,6 +293,11 @@ class StaticProblem:
         self._zero_lam = np.zeros(self._nc)
         self._no_active = np.zeros(self._nc, dtype=np.bool_)
         _ensure_compiled()
+
+    def packed(self) -> PackedTables:
+        """The packed load and contact tables and solver parameters (shared, not copies: callers
+        that change the motor torque copy ``loads`` first) and the no-equilibrium diagnosis."""
+        return PackedTables(self._loads, self._contacts, self._params, self._no_equilibrium)
 
     # ------------------------------------------------------------------ evaluation
     def _table(self, motor_torque: float | None) -> np.ndarray:
