@@ -622,6 +622,13 @@ def _probe(est: LiveEstimator, torque: float, rate: float, samples: int, where: 
         upd.append(dt)
         solve.append(e.solve_time)
         conv += bool(e.converged)
+    if est.mode != "sensorless" and np.all(np.isfinite(e.joint_angles)):
+        # a fused update too, so that its compiled kernels load now and not at the first camera frame
+        # (at 1 kHz a first-use compilation would overflow the input queue)
+        for i in range(samples + 1, samples + 3):
+            stamp = i * period_ns
+            est.update(Sample(stamp_ns=stamp, seq=i, motor_torque=torque,
+                              tracked=TrackedAngles(stamp_ns=stamp, theta=np.asarray(e.joint_angles, dtype=float))))
     est.reset()
     if conv == 0:
         raise FremError(f"{where}: the model does not converge at the scene's motor torque {torque:g} N m")

@@ -111,9 +111,9 @@ class ModelNode(Node):
             description="tracked angles older than this are not fused [s]"))
         p("frame_id", "finray_base", ParameterDescriptor(description="frame of the published estimates"))
         p("diagnostics_period", 1.0, ParameterDescriptor(description="period of /diagnostics [s]"))
-        p("input_queue_depth", 100, ParameterDescriptor(
+        p("input_queue_depth", 1000, ParameterDescriptor(
             description="queue of the /finray/daq subscription (sensor-data QoS otherwise) [samples]: at 1 kHz "
-                        "the default 5 drops samples after any stall longer than 5 ms"))
+                        "the default 5 drops samples after any stall longer than 5 ms; 1000 = 1 s of input"))
         p("executor", "events", ParameterDescriptor(
             description="events (rclpy's C++ EventsExecutor: the 1 kHz budget) | single_threaded"))
         get = lambda name: self.get_parameter(name).value  # noqa: E731
