@@ -311,6 +311,50 @@ def test_sensorless_batch_refuses_dynamic_fidelities_and_ragged_input(scene):
         Estimator.from_scene(scene).sensorless_batch([0, 1], [0], [0.1, 0.2])
 
 
+
+@pytest.mark.parametrize("kwargs", [{}, {"uncertainty": False}, {"max_iter": 2}, {"mode": "auto"}])
+def test_compiled_update_equals_the_python_path(scene, kwargs, monkeypatch):
+    """update()'s compiled single-sample path (warm solve and read-out in one kernel) gives every
+    field the Python path through StaticProblem.solve gives (the path taken when a StaticProblem
+    lacks the packed tables), sample by sample; max_iter 2: warm solves fail and continue from
+    rest; auto: tracked frames every 17 samples are fused from the compiled path's warm start."""
+    import finray_model.estimator as E
+
+    tq, status = _torque_run()
+    t = 1_000_000 * np.arange(tq.size, dtype=np.int64)
+    kw = {"mode": "sensorless", **kwargs}
+
+    def run(est):
+        out, frame = [], None
+        for i in range(tq.size):
+            if kw["mode"] == "auto" and i % 17 == 5 and out and out[-1].converged:
+                frame = TrackedAngles(int(t[i]), out[-1].joint_angles + 0.002)
+            out.append(est.update(Sample(int(t[i]), i, float(tq[i]), frame, 1.5, status=int(status[i]))))
+        return out
+
+    fast = Estimator.from_scene(scene, **kw)
+    assert fast._one is not None
+    a = run(fast)
+    monkeypatch.setattr(E, "_packed", lambda _problem: None)
+    slow = Estimator.from_scene(scene, **kw)
+    assert slow._one is None
+    b = run(slow)
+    arrays = ("joint_angles", "contact_force", "contact_point", "fingertip")
+    for i, (x, y) in enumerate(zip(a, b)):
+        for name in arrays:
+            np.testing.assert_array_equal(getattr(x, name), getattr(y, name), err_msg=f"{name} at {i}")
+        for name in Estimate.__dataclass_fields__:
+            if name not in arrays and name != "solve_time":
+                u, v = getattr(x, name), getattr(y, name)
+                assert u == v or (u != u and v != v), f"{name} at {i}: {u!r} != {v!r}"
+    assert sum(e.in_contact for e in a) > 50 and sum(not e.in_contact and e.converged for e in a) >= 3
+    assert fast._warm is not None  # the last estimate came from the compiled path
+    if kw["mode"] == "auto":
+        assert sum(e.source == "fused" for e in a) > 10
+    if "uncertainty" not in kwargs:
+        assert all(e.contact_force_sigma > 0 for e in a if e.in_contact)
+
+
 @pytest.mark.parametrize("case", ["exact", "biased", "partial", "lift_off"])
 def test_compiled_fuse_equals_the_python_path(scene, case, monkeypatch):
     """fuse()'s compiled Gauss-Newton loop takes the same steps as the loop through the public

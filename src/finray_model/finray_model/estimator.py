@@ -47,7 +47,7 @@ from numba import njit
 from finray_model.frem.chain import Chain
 from finray_model.frem.kernels import INFO_COLS, LOAD_JOINT_TORQUE, lu_solve, residual_and_tangent, solve_static
 from finray_model.frem.loads import Contact, FremError, Load, MotorTorque
-from finray_model.frem.statics import EquilibriumResult, StaticProblem
+from finray_model.frem.statics import STATUS_MESSAGES, EquilibriumResult, StaticProblem
 
 __all__ = [
     "FIDELITIES",
@@ -461,6 +461,72 @@ def _torque_sensitivity(T, G, active):
 
 
 @njit(cache=True)
+def _sensorless_one(lengths, base_offset, k, table, contacts, params, tau, theta0, lam0, active0, uncertainty,
+                    torque_sigma):
+    """One warm-started sensorless quasi-static solve and its read-out, compiled (the 1 kHz path).
+
+    The solve of :meth:`StaticProblem.solve` with ``warm_start`` (frem/kernels.solve_static,
+    eqs. 16-18, on copies of ``theta0``, ``lam0``, ``active0``) and, when it converged, what
+    :meth:`Estimator._static_estimate` reads from it: the contact with the largest multiplier,
+    its force lam n, link, offset and point, the force's 1-sigma (|d lam / d tau| torque_sigma
+    from the bordered tangent, as :meth:`Estimator._force_sigmas`) and the fingertip (eq. 3),
+    in the same operations.  ``table`` is the caller's copy of the load table (row 0 gets tau).
+
+    Returns (status, nit, switches, max |R|, theta, lam, active, R, info, fixed, force, point, tip,
+    [contact index (-1 none), link (0 none), offset, sigma]); the read-out is NaN unless status is 0.
+    """
+    n = lengths.size
+    nc = contacts.shape[0]
+    table[0, 3] = tau
+    th = theta0.copy()
+    lm = lam0.copy()
+    ac = active0.copy()
+    R = np.empty(n)
+    info = np.empty((nc, INFO_COLS))
+    fixed = np.empty(n, dtype=np.bool_)
+    st, nit, sw, rn = solve_static(lengths, base_offset, k, table, contacts, 1.0, th, lm, ac, params, R, info, fixed)
+    force = np.full(2, np.nan)
+    point = np.full(2, np.nan)
+    tip = np.full(2, np.nan)
+    scal = np.array([-1.0, 0.0, 0.0, np.nan])
+    if st != 0:
+        return st, nit, sw, rn, th, lm, ac, R, info, fixed, force, point, tip, scal
+    c = -1
+    if nc:
+        c = 0
+        for i in range(1, nc):  # np.argmax: the first largest
+            if lm[i] > lm[c]:
+                c = i
+    if c >= 0 and lm[c] > 0:
+        force[0] = lm[c] * info[c, 5]
+        force[1] = lm[c] * info[c, 6]
+        point[0] = info[c, 3]
+        point[1] = info[c, 4]
+        scal[0] = c
+        scal[1] = int(info[c, 1]) + 1
+        scal[2] = info[c, 2]
+        if uncertainty:
+            if ac.any():
+                _, _, T, G, _ = residual_and_tangent(lengths, base_offset, k, table, contacts, 1.0, th, lm, ac)
+                scal[3] = _torque_sensitivity(T, G, ac)[c] * torque_sigma
+            else:
+                scal[3] = 0.0
+    else:
+        force[0] = 0.0
+        force[1] = 0.0
+        if uncertainty:
+            scal[3] = 0.0
+    x, y, phi = base_offset, 0.0, 0.0
+    for i in range(n):  # eq. 3, summed as Estimator._fingertip
+        phi += th[i]
+        x += lengths[i] * np.cos(phi)
+        y += lengths[i] * np.sin(phi)
+    tip[0] = x
+    tip[1] = y
+    return st, nit, sw, rn, th, lm, ac, R, info, fixed, force, point, tip, scal
+
+
+@njit(cache=True)
 def _warm_run(lengths, base_offset, k, table, contacts, params, torques, start, theta, lam, active,
               TH, LAM, ACT, NRM, NIT, RN, OK):
     """Warm-started static solves (eqs. 16-18, frem/kernels.solve_static) of ``torques[start:]``.
@@ -650,12 +716,43 @@ class Estimator:
         self._dynamic = None
         if fidelity != "quasi_static":
             self._dynamic = _DynamicModel(self, fidelity, **(dynamics_options or {}))
-        self._last: EquilibriumResult | None = None
+        self._last_res: EquilibriumResult | None = None
+        self._warm: tuple | None = None  # the compiled path's last solution (_sensorless_one's output)
+        self._warm_tau = math.nan
         self._fused_frame_ns: int | None = None
         self._n = chain.n
         self._lengths = np.asarray(chain.lengths, dtype=float)
         self._lengths_list = [float(a) for a in chain.lengths]
+        packed = _packed(self.problem) if fidelity == "quasi_static" else None
+        # the compiled single-sample path: (lengths, base offset, stiffness, own load table, contacts, params)
+        self._one = None if packed is None else (chain.lengths, float(chain.base_offset), chain.stiffness,
+                                                 packed[0].copy(), packed[1], packed[2])
         _warmup()  # compile (or load from numba's cache) outside the hot path
+        if self._one is not None:  # this scene's specialisation too
+            nc = len(self.contacts)
+            _sensorless_one(*self._one, 0.0, np.zeros(self._n), np.zeros(nc), np.zeros(nc, dtype=np.bool_),
+                            self.uncertainty, self.torque_sigma)
+
+    @property
+    def _last(self) -> EquilibriumResult | None:
+        """The last converged static solution (the warm start), as a result object.
+
+        The compiled path (:func:`_sensorless_one`) keeps only its arrays; the result object is
+        made from them when something asks for it (a fused or failed sample, the batch, a reset).
+        """
+        w = self._warm
+        if w is not None:
+            st, nit, sw, rn, th, lm, ac, R, info, fixed = w[:10]
+            self._last_res = EquilibriumResult(th, True, int(st), STATUS_MESSAGES[int(st)], int(nit), float(rn), R,
+                                               lm, ac, 1.0, 0, self._warm_tau, self.problem, info, fixed, "", (),
+                                               int(sw))
+            self._warm = None
+        return self._last_res
+
+    @_last.setter
+    def _last(self, res: EquilibriumResult | None) -> None:
+        self._last_res = res
+        self._warm = None
 
     @classmethod
     def from_scene(cls, scene: Any, **kwargs) -> "Estimator":
@@ -758,6 +855,14 @@ class Estimator:
         usable = self._tracked_usable(sample) if self.mode != "sensorless" else None
         if self.mode == "fused" and usable is None:
             problems.append("no fresh tracked angles to fuse")
+
+        if usable is None and self._one is not None:  # the 1 kHz path, compiled
+            est = self._compiled_estimate(sample, tau, t0)
+            if est is not None:
+                if problems:
+                    est.valid = False
+                    est.message = "; ".join(([est.message] if est.message != "converged" else []) + problems)
+                return est
 
         if self._dynamic is not None:
             state = self._dynamic.step(sample, tau)
@@ -908,6 +1013,34 @@ class Estimator:
         finally:
             self._last, self._fused_frame_ns = keep, keep_frame
         return out
+
+    def _compiled_estimate(self, sample: Sample, tau: float, t0: float) -> Estimate | None:
+        """:meth:`_static_estimate` of the warm-started solve, both in one compiled call
+        (:func:`_sensorless_one`); None when there is no warm start or the warm solve failed (the
+        caller then takes the Python path: the same warm solve, then a cold one)."""
+        w = self._warm
+        if w is not None:
+            theta0, lam0, act0 = w[4], w[5], w[6]
+        else:
+            last = self._last_res
+            if last is None or not last.success:
+                return None
+            theta0, lam0, act0 = last.theta, last.multipliers, last.active
+        out = _sensorless_one(*self._one, tau, theta0, lam0, act0, self.uncertainty, self.torque_sigma)
+        if out[0] != 0:
+            return None
+        self._warm = out
+        self._warm_tau = tau
+        theta, force, point, tip = out[4], out[10], out[11], out[12]
+        c, link, offset, sigma = out[13].tolist()
+        lc = float(sample.load_cell_force)
+        load_res = math.hypot(force[0], force[1]) - lc if lc == lc else math.nan
+        tr_rms = math.nan if sample.tracked is None else self._tracker_rms(sample, theta)
+        return Estimate(
+            int(sample.stamp_ns), int(sample.seq), self.scene_name, self.fidelity, "sensorless", self._n,
+            self.layout, theta, float(sample.motor_torque), force, sigma, int(link), offset, point,
+            tip, c >= 0, True, True, float(out[3]), int(out[1]), time.perf_counter() - t0,
+            load_res, tr_rms, self.frame_id, STATUS_MESSAGES[0])
 
     def _static_estimate(self, sample: Sample, res: EquilibriumResult, nit: int, t0: float) -> Estimate:
         """Sensorless quasi-static estimate straight from the static solve (the 1 kHz path)."""

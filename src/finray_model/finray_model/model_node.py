@@ -14,8 +14,8 @@ Publishes, per DAQ sample:
 The scene (YAML) chooses the model (finray_model.live); what was chosen and why is logged at
 start-up.  The three output messages are allocated once and refilled per sample (the same fields
 as finray_model.convert's estimate_to_fields / joint_state_fields / wrench_fields, without the
-per-sample dicts and message construction), and only to topics with subscribers: at 1 kHz the
-callback is the budget.  The default executor is rclpy's C++ EventsExecutor (about half the CPU
+per-sample dicts and message construction), and only to topics with subscribers (counted at 1 Hz
+once seen, not per sample): at 1 kHz the callback is the budget.  The default executor is rclpy's C++ EventsExecutor (about half the CPU
 of the SingleThreadedExecutor per sample: benchmarks/results/model_node.md), spun with spin_once.
 """
 from __future__ import annotations
@@ -133,6 +133,9 @@ class ModelNode(Node):
         self.pub_wrench = self.create_publisher(WrenchStamped, "/finray/model/contact_wrench",
                                                 qos_profile_sensor_data)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._outputs = ((self.pub_estimate, self.messages.estimate), (self.pub_joints, self.messages.joints),
+                         (self.pub_wrench, self.messages.wrench))
+        self._readers = [False] * len(self._outputs)  # topic known to have a subscriber (refreshed at 1 Hz)
         daq_qos = copy.copy(qos_profile_sensor_data)
         daq_qos.depth = get("input_queue_depth")
         self.create_subscription(DaqSample, "/finray/daq", self.on_daq, daq_qos)
@@ -153,13 +156,24 @@ class ModelNode(Node):
 
     def publish_messages(self) -> None:
         """Publish the current estimate, predicted link angles and contact wrench (to topics
-        that have subscribers: an unread topic costs a serialisation per sample)."""
-        for pub, msg in ((self.pub_estimate, self.messages.estimate), (self.pub_joints, self.messages.joints),
-                         (self.pub_wrench, self.messages.wrench)):
-            if pub.get_subscription_count():
+        that have subscribers: an unread topic costs a serialisation per sample).
+
+        A topic seen with a subscriber is published to without asking again until the 1 Hz
+        refresh (:meth:`refresh_readers`; the query costs as much as the solve); one without is
+        asked every sample, so a new subscriber gets the very next estimate.
+        """
+        readers = self._readers
+        for k, (pub, msg) in enumerate(self._outputs):
+            if readers[k] or pub.get_subscription_count():
+                readers[k] = True
                 pub.publish(msg)
 
+    def refresh_readers(self) -> None:
+        """Re-read which output topics have subscribers (a subscriber may have left)."""
+        self._readers = [pub.get_subscription_count() > 0 for pub, _ in self._outputs]
+
     def publish_diagnostics(self) -> None:
+        self.refresh_readers()
         s = self.health.summary()
         status = DiagnosticStatus(name="finray_model: estimator", hardware_id="finray",
                                   level=_LEVELS[self.health.level(s)])
