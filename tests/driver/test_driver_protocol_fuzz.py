@@ -112,7 +112,9 @@ def test_corrupted_frames_never_emitted_and_all_counted(seed, seq0, t0, ops, ext
     for op, extra in zip(ops, extras):
         s, line, want = next_frame()
         bad, counter = corrupt(line, op, s)
-        if bad.endswith(line):  # a no-op (a byte substituted by itself), or junk + '$' before the intact frame
+        # a no-op (a byte substituted by itself), junk + '$' before the intact frame, or the intact
+        # frame followed by junk (e.g. a '\n' inserted just before its own '\n')
+        if bad.endswith(line) or bad.startswith(line):
             expected.append(want)
         else:
             corrupted += 1
@@ -172,3 +174,13 @@ def test_arbitrary_bytes_never_crash_and_never_make_samples(junk):
     good = P.encode_sample(P.Sample(7, 7000, 1, 2, 3, 4, 5, 0))
     # whatever came before, a complete good frame after a newline is decoded
     assert parser.feed(b"\n" + good)[-1:] == [P.Sample(7, 7000, 1, 2, 3, 4, 5, 0)]
+
+
+def test_an_extra_newline_after_a_frame_is_garbage_not_a_lost_frame():
+    """Regression (found by the fuzz test): '\\n' inserted right before a frame's own '\\n'."""
+    rng = np.random.default_rng(1)
+    frames = [P.encode_sample(good_sample(rng, k, 1000 * k)) for k in range(3)]
+    parser = P.FrameParser()
+    got = parser.feed(frames[0] + frames[1] + b"\n" + frames[2])
+    assert [s.seq for s in got] == [0, 1, 2]
+    assert parser.stats.dropped_frames == 0
