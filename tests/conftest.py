@@ -28,6 +28,17 @@ else:
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+# Property tests: random examples on developers' machines (that is how they find bugs), the same
+# examples on every CI run (CI=true), so a CI result is reproducible.
+try:
+    from hypothesis import settings as _hsettings
+
+    _hsettings.register_profile("ci", derandomize=True, print_blob=True)
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        _hsettings.load_profile("ci")
+except ImportError:  # hypothesis is a test requirement; tests that need it say so
+    pass
+
 
 def _have_ros() -> bool:
     try:
