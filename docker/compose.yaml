@@ -12,6 +12,11 @@ services:
     devices:
       - "${FINRAY_SERIAL:-/dev/ttyACM0}:/dev/ttyACM0"
       - "${FINRAY_CAMERA:-/dev/video0}:/dev/video0"
+      - "/dev/cpu_dma_latency:/dev/cpu_dma_latency"   # PM QoS request of the model node (docs/realtime.md)
+    cap_add:
+      - SYS_NICE                # SCHED_FIFO for the model node (docs/realtime.md)
+    ulimits:
+      rtprio: 98
     group_add:
       - dialout
       - video
@@ -20,5 +25,5 @@ services:
     volumes:
       - ./bags:/ws/bags          # recorded bags and replay reports land on the host
     command: >
-      ros2 run finray_model finray-bringup --rig serial --port /dev/ttyACM0
-      --camera /dev/video0 --record /ws/bags/run
+      ros2 run finray_bringup finray-bringup --rig serial --port /dev/ttyACM0
+      --camera /dev/video0 --record /ws/bags/run --cpu-dma-latency 0 --realtime-priority 50

@@ -41,6 +41,13 @@ def test_real_rig_with_a_camera_device_and_no_recorder(tmp_path):
     assert "source:=device" in specs[1].argv and "device:=/dev/video2" in specs[1].argv
 
 
+def test_realtime_settings_reach_the_model_node_only_when_asked(tmp_path):
+    plain = suite_specs(SuiteOptions(camera="none"), tmp_path)[0]
+    assert plain.name == "model" and not any("cpu_dma_latency" in a or "realtime_priority" in a for a in plain.argv)
+    rt = suite_specs(SuiteOptions(camera="none", cpu_dma_latency=0, realtime_priority=50), tmp_path)[0]
+    assert rt.argv[-4:] == ["-p", "cpu_dma_latency:=0", "-p", "realtime_priority:=50"]
+
+
 def test_user_dds_profile_is_respected(tmp_path, monkeypatch):
     monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/etc/my_profile.xml")
     specs = suite_specs(SuiteOptions(camera="none", model=False), tmp_path)
@@ -65,3 +72,17 @@ def test_existing_bag_is_not_overwritten_without_force(tmp_path, capsys):
     assert (bag / "keep.txt").read_text() == "precious"
     with pytest.raises(SystemExit):
         main(["--rig", "bogus"])
+
+
+def test_launch_file_declares_every_argument_it_reads():
+    """No `launch` package here: check the lab-PC launch file statically (it parses, and every
+    LaunchConfiguration it reads through get("...") has a DeclareLaunchArgument)."""
+    import ast
+
+    path = Path(__file__).resolve().parents[2] / "src" / "finray_bringup" / "launch" / "finray.launch.py"
+    tree = ast.parse(path.read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)]
+    read = {c.args[0].value for c in calls if c.func.id == "get" and c.args and isinstance(c.args[0], ast.Constant)}
+    declared = {c.args[0].value for c in calls if c.func.id == "DeclareLaunchArgument"}
+    assert {"rig", "scene", "cpu_dma_latency", "realtime_priority"} <= read
+    assert read <= declared, read - declared

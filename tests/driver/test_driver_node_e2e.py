@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from finray_bringup.supervisor import stop_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -121,12 +122,7 @@ def rig_node(tmp_path_factory):
     probe = Probe()
     state = {"rig": rig, "proc": proc, "probe": probe, "log": log}
     yield state
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    stop_process(proc)
     probe.close()
     rig.stop()
     log.close()

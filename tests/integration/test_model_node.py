@@ -7,6 +7,7 @@ against an independent StaticProblem solve of the same scene on the whole chain.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -25,6 +26,7 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from finray_model.frem.loads import MotorTorque  # noqa: E402
 from finray_model.frem.scene import load_scene  # noqa: E402
 from finray_model.frem.statics import StaticProblem  # noqa: E402
+from finray_bringup.supervisor import stop_process  # noqa: E402
 
 SCENE = "load_cell_test"
 NS = 1_000_000_000
@@ -102,13 +104,8 @@ def _shared(tmp_path_factory):
     proc = state["proc"]
     state["harness"].close()
     rclpy.try_shutdown()
-    if proc is not None and proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    if proc is not None:
+        stop_process(proc)
 
 
 @pytest.fixture
@@ -265,6 +262,12 @@ def test_diagnostics_are_published(node):
     assert values["last_invalid_reason"] == "motor torque is not finite"
     assert status.level == status.ERROR or status.level == status.WARN  # some estimates not valid
     assert float(values["solve_time_p99_s"]) > 0
+    # the cycle (input taken -> outputs published) contains the solve, sample by sample, so every
+    # percentile of it is at least the solve time's
+    assert float(values["cycle_time_p50_s"]) >= float(values["solve_time_p50_s"]) > 0
+    assert float(values["cycle_time_p99_s"]) >= float(values["solve_time_p99_s"])
+    assert float(values["cycle_time_max_s"]) >= float(values["solve_time_max_s"])
+    assert values["cpu_dma_latency"] == "not requested"
 
 
 def test_start_up_log_says_what_was_chosen(node, _shared):
@@ -282,6 +285,64 @@ def test_bad_scene_exits_with_a_clear_error(ros_env, tmp_path):
                               f"scene:={scene}"], env=ros_env, capture_output=True, text=True, timeout=60)
         assert out.returncode == 2, out
         assert why in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("param, why", [("cpu_dma_latency:=-5", "cpu_dma_latency must be -1 (off) or 0..2e9 us"),
+                                        ("realtime_priority:=120", "realtime_priority: real-time priority must be")])
+def test_bad_realtime_setting_exits_with_a_clear_error(ros_env, param, why):
+    out = subprocess.run([sys.executable, "-m", "finray_model.model_node", "--ros-args", "-p", f"scene:={SCENE}",
+                          "-p", param], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out
+    assert why in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def _may_set_fifo() -> bool:
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, policy, param)
+        return True
+    except OSError:
+        return False
+
+
+def test_realtime_settings_hold_while_the_node_runs(ros_env, tmp_path):
+    """cpu_dma_latency:=0 realtime_priority:=10: the node holds the PM QoS request and runs every thread
+    SCHED_FIFO 10 (or says why not), and the request ends with the node."""
+    from finray_model.realtime import DEVICE, read_effective
+    from finray_model.model_node import READY_MESSAGE
+
+    env = dict(ros_env, ROS_DOMAIN_ID=str((int(ros_env.get("ROS_DOMAIN_ID", "0")) + 50) % 100 + 1))
+    before = read_effective()
+    log = tmp_path / "node.log"
+    with log.open("w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "finray_model.model_node", "--ros-args",
+                                 "-p", f"scene:={SCENE}", "-p", "cpu_dma_latency:=0",
+                                 "-p", "realtime_priority:=10"],
+                                env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while READY_MESSAGE not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        text = log.read_text()
+        assert READY_MESSAGE in text, text
+        if os.access(DEVICE, os.W_OK):
+            assert f"cpu_dma_latency: holding 0 us on {DEVICE}" in text, text
+            assert read_effective() == 0  # the kernel enforces it while the node runs
+        else:
+            assert "cpu_dma_latency: not held (cannot open" in text, text
+        if _may_set_fifo():
+            assert "realtime_priority: SCHED_FIFO 10 on" in text, text
+            tids = [int(t) for t in os.listdir(f"/proc/{proc.pid}/task")]
+            assert len(tids) > 1 and all(os.sched_getscheduler(t) == os.SCHED_FIFO
+                                         and os.sched_getparam(t).sched_priority == 10 for t in tids)
+        else:
+            assert "realtime_priority: not set (SCHED_FIFO 10:" in text, text
+    finally:
+        stop_process(proc)
+    assert proc.returncode == 0, log.read_text()
+    if os.access(DEVICE, os.W_OK):
+        assert read_effective() == before  # released with the node
 
 
 def test_node_stops_cleanly_on_sigint(node, _shared):

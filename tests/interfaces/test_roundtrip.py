@@ -5,9 +5,11 @@ import math
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
+from finray_bringup.supervisor import stop_process
 
 pytestmark = pytest.mark.ros
 
@@ -89,5 +91,8 @@ def test_every_custom_message_round_trips_between_processes(ros_env):
         node.destroy_node()
     finally:
         rclpy.shutdown()
-        echo.terminate()
-        echo.wait(timeout=10)
+        # The echo node's own shutdown is not under test. Once in CI it did not exit within 10 s
+        # of SIGTERM (after the round trip had passed); escalate instead of failing, and say so.
+        how = stop_process(echo)
+        if how != "SIGINT":
+            warnings.warn(f"echo node needed {how} to stop", RuntimeWarning)

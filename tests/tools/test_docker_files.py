@@ -50,3 +50,22 @@ def test_compose_passes_serial_and_camera_through():
     assert "/dev/ttyACM0" in devices and "/dev/video0" in devices
     assert service["build"]["dockerfile"] == "docker/Dockerfile"
     assert set(service["group_add"]) >= {"dialout", "video"}
+
+
+def test_compose_command_is_an_installed_entry_point_with_the_real_time_grants():
+    """The container's command names a console script of the package it says (ros2 run <pkg> <exe>),
+    and the grants the real-time options need are there."""
+    import re
+
+    compose = yaml.safe_load((DOCKER / "compose.yaml").read_text())
+    service = compose["services"]["finray"]
+    words = service["command"].split()
+    assert words[:2] == ["ros2", "run"]
+    package, executable = words[2], words[3]
+    setup = (DOCKER.parent / "src" / package / "setup.py").read_text()
+    assert re.search(rf'"{re.escape(executable)}\s*=\s*{package}\.', setup), (package, executable)
+    if "--realtime-priority" in words:
+        assert "SYS_NICE" in service["cap_add"] and service["ulimits"]["rtprio"] >= int(
+            words[words.index("--realtime-priority") + 1])
+    if "--cpu-dma-latency" in words:
+        assert "/dev/cpu_dma_latency" in [d.split(":")[-1].split()[0] for d in service["devices"]]

@@ -55,6 +55,8 @@ class SuiteOptions:
     record_images: bool = False
     run_dir: Path | None = None
     seed: int | None = None
+    cpu_dma_latency: int = -1     # the model node's PM QoS request [us]; -1: none (docs/realtime.md)
+    realtime_priority: int = 0    # the model node's SCHED_FIFO priority; 0: normal scheduling
 
 
 def config_file(name: str) -> Path:
@@ -97,7 +99,13 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
     # supervisor stops in reverse order, so the board and camera stop first and the model and the
     # tracker still process what is in flight before the recorder closes the bag.
     if opts.model:
-        specs.append(ProcessSpec("model", _py("finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}"),
+        realtime = []
+        if opts.cpu_dma_latency != -1:
+            realtime += ["-p", f"cpu_dma_latency:={opts.cpu_dma_latency}"]
+        if opts.realtime_priority:
+            realtime += ["-p", f"realtime_priority:={opts.realtime_priority}"]
+        specs.append(ProcessSpec("model", _py("finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}",
+                                              *realtime),
                                  log=logs / "model.log", ready_timeout=120.0,
                                  ready=lambda: _log_has(logs / "model.log", "ready: one estimate per")))
     if opts.tracker and opts.camera != "none":
@@ -164,6 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", type=Path, default=None,
                    help="where logs and the simulated pty go (default: a new temporary directory)")
     p.add_argument("--seed", type=int, default=None, help="noise seed of the simulated rig and camera")
+    p.add_argument("--cpu-dma-latency", type=int, default=-1, metavar="US",
+                   help="the model node holds a PM QoS CPU latency request of US microseconds while it runs "
+                        "(0: the 1 kHz latency setting; needs write access to /dev/cpu_dma_latency, "
+                        "docs/realtime.md); default: none")
+    p.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+                   help="run the model node under SCHED_FIFO priority P (1..99; needs CAP_SYS_NICE or an rtprio "
+                        "limit); default: normal scheduling")
     return p
 
 
@@ -183,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     opts = SuiteOptions(rig=args.rig, port=args.port, scene=args.scene, camera=args.camera,
                         experiment=args.experiment, tracker=args.tracker, model=args.model, record=args.record,
-                        storage=args.storage, record_images=args.record_images, run_dir=run_dir, seed=args.seed)
+                        storage=args.storage, record_images=args.record_images, run_dir=run_dir, seed=args.seed,
+                        cpu_dma_latency=args.cpu_dma_latency, realtime_priority=args.realtime_priority)
     specs = suite_specs(opts, run_dir)
     print(f"[bringup] {len(specs)} processes: {', '.join(s.name for s in specs)}; logs in {run_dir / 'logs'}",
           file=sys.stderr, flush=True)

@@ -58,6 +58,31 @@ class ProcessSpec:
     settle: float = 0.0
 
 
+def stop_process(proc: subprocess.Popen, *, sigint_timeout: float = 10.0, sigterm_timeout: float = 5.0,
+                 log: Callable[[str], None] | None = None) -> str:
+    """Stop ``proc``: SIGINT, then SIGTERM, then SIGKILL, each after its timeout; wait for it to exit.
+
+    Returns how it ended: "exited" (it had already), or the name of the last signal sent.
+    """
+    if proc.poll() is not None:
+        return "exited"
+    how = "exited"
+    for sig, timeout in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, sigterm_timeout),
+                         (signal.SIGKILL, 30.0)):
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            break
+        how = sig.name
+        try:
+            proc.wait(timeout=timeout)
+            break
+        except subprocess.TimeoutExpired:
+            if log is not None:
+                log(f"did not stop on {sig.name} within {timeout:g} s")
+    return how
+
+
 @dataclass
 class ChildExit:
     name: str
@@ -187,20 +212,8 @@ class Supervisor:
 
     def _stop_one(self, name: str) -> None:
         proc = self._procs[name]
-        how = "exited"
-        if proc.poll() is None:
-            for sig, timeout in ((signal.SIGINT, self.sigint_timeout), (signal.SIGTERM, self.sigterm_timeout),
-                                 (signal.SIGKILL, 5.0)):
-                try:
-                    proc.send_signal(sig)
-                except ProcessLookupError:
-                    break
-                how = sig.name
-                try:
-                    proc.wait(timeout=timeout)
-                    break
-                except subprocess.TimeoutExpired:
-                    self._log(f"{name} did not stop on {sig.name} within {timeout:g} s")
+        how = stop_process(proc, sigint_timeout=self.sigint_timeout, sigterm_timeout=self.sigterm_timeout,
+                           log=lambda text: self._log(f"{name} {text}"))
         self.exits.append(ChildExit(name, proc.returncode, how))
         self._log(f"{name} stopped ({how}, exit code {proc.returncode})")
 

@@ -3,6 +3,7 @@
     ros2 launch finray_bringup finray.launch.py                       # simulated rig + virtual camera
     ros2 launch finray_bringup finray.launch.py rig:=serial port:=/dev/ttyACM0 camera:=0
     ros2 launch finray_bringup finray.launch.py record:=bags/run1 storage:=mcap
+    ros2 launch finray_bringup finray.launch.py cpu_dma_latency:=0 realtime_priority:=50   # docs/realtime.md
 
 (`ros2 bag record -s mcap /finray/daq ...` works as well as the suite's own recorder.)
 """
@@ -32,8 +33,9 @@ def _nodes(context):
     elif camera != "none":
         actions.append(Node(package="finray_tracker", executable="tracker_node",
                             parameters=[{"source": "device", "device": camera}], output="screen"))
-    actions.append(Node(package="finray_model", executable="model_node", parameters=[{"scene": scene}],
-                        output="screen"))
+    actions.append(Node(package="finray_model", executable="model_node",
+                        parameters=[{"scene": scene, "cpu_dma_latency": int(get("cpu_dma_latency")),
+                                     "realtime_priority": int(get("realtime_priority"))}], output="screen"))
     if record:
         actions.append(Node(package="finray_model", executable="finray-record",
                             arguments=["-o", record, "-s", get("storage"), *SUITE_TOPICS], output="screen"))
@@ -49,6 +51,10 @@ def generate_launch_description():
                               description="virtual, none, or a VideoCapture device index/path"),
         DeclareLaunchArgument("record", default_value="", description="bag directory to record to (empty: none)"),
         DeclareLaunchArgument("storage", default_value="sqlite3", description="sqlite3 or mcap"),
+        DeclareLaunchArgument("cpu_dma_latency", default_value="-1",
+                              description="model node PM QoS CPU latency request [us], -1: none (docs/realtime.md)"),
+        DeclareLaunchArgument("realtime_priority", default_value="0",
+                              description="model node SCHED_FIFO priority 1..99, 0: normal scheduling"),
         *[SetEnvironmentVariable(k, v) for k, v in dds_environment().items()],  # camera frames on SHM
         OpaqueFunction(function=_nodes),
     ])

@@ -1,7 +1,7 @@
 """Rolling health statistics of the live estimator (no rclpy): what /diagnostics reports.
 
-The model node feeds every estimate in; :meth:`EstimatorHealth.summary` gives solve-time
-percentiles, the convergence and validity rates, the input rate and drops (from DAQ sequence
+The model node feeds every estimate in (with the time its callback took); :meth:`EstimatorHealth.summary`
+gives solve-time and cycle-time percentiles, the convergence and validity rates, the input rate and drops (from DAQ sequence
 gaps), and the latest residuals against the load cell and the tracker, over a sliding window.
 """
 from __future__ import annotations
@@ -28,6 +28,11 @@ class HealthSummary:
     load_cell_residual_rms: float    # [N], NaN when no load-cell comparison in the window
     tracker_residual_rms: float      # [rad], NaN when no tracker comparison in the window
     last_message: str            # why the last non-valid estimate was not valid ("" if none)
+    # the node's time per input, from taking the sample to the outputs published [s] (window;
+    # NaN when the caller does not report it)
+    cycle_time_p50: float = math.nan
+    cycle_time_p99: float = math.nan
+    cycle_time_max: float = math.nan
 
 
 class EstimatorHealth:
@@ -49,6 +54,7 @@ class EstimatorHealth:
         self.warn_solve_time = warn_solve_time
         self._stamps: deque[int] = deque(maxlen=window)
         self._solve: deque[float] = deque(maxlen=window)
+        self._cycle: deque[float] = deque(maxlen=window)
         self._converged: deque[bool] = deque(maxlen=window)
         self._valid: deque[bool] = deque(maxlen=window)
         self._lc: deque[float] = deque(maxlen=window)
@@ -58,8 +64,9 @@ class EstimatorHealth:
         self.total = 0
         self.last_message = ""
 
-    def add(self, est) -> None:
-        """Record one estimate (finray_model.estimator.Estimate)."""
+    def add(self, est, cycle_time: float | None = None) -> None:
+        """Record one estimate (finray_model.estimator.Estimate) and, if given, the time the node
+        took from the input to the published outputs [s]."""
         seq = int(est.input_seq)
         if self._last_seq is not None:
             gap = (seq - self._last_seq - 1) % (1 << 32)
@@ -69,6 +76,8 @@ class EstimatorHealth:
         self.total += 1
         self._stamps.append(int(est.stamp_ns))
         self._solve.append(float(est.solve_time))
+        if cycle_time is not None:
+            self._cycle.append(float(cycle_time))
         self._converged.append(bool(est.converged))
         self._valid.append(bool(est.valid))
         self._lc.append(float(est.load_cell_residual))
@@ -82,6 +91,9 @@ class EstimatorHealth:
             nan = math.nan
             return HealthSummary(0, 0.0, self.dropped_inputs, nan, nan, nan, nan, nan, nan, nan, self.last_message)
         solve = np.fromiter(self._solve, float, n)
+        cycle = np.fromiter(self._cycle, float, len(self._cycle))
+        c50, c99, cmax = (np.percentile(cycle, 50), np.percentile(cycle, 99), cycle.max()) if cycle.size else (
+            math.nan,) * 3
         span = (self._stamps[-1] - self._stamps[0]) * 1e-9
         rate = (n - 1) / span if n > 1 and span > 0 else 0.0
         return HealthSummary(
@@ -91,7 +103,8 @@ class EstimatorHealth:
             solve_time_p50=float(np.percentile(solve, 50)), solve_time_p99=float(np.percentile(solve, 99)),
             solve_time_max=float(solve.max()),
             load_cell_residual_rms=_rms(self._lc), tracker_residual_rms=_rms(self._tr),
-            last_message=self.last_message)
+            last_message=self.last_message, cycle_time_p50=float(c50), cycle_time_p99=float(c99),
+            cycle_time_max=float(cmax))
 
     def level(self, s: HealthSummary | None = None) -> str:
         """"OK", "WARN" (no input, some invalid estimates, slow solves) or "ERROR" (mostly invalid)."""

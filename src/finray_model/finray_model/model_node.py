@@ -9,7 +9,15 @@ Publishes, per DAQ sample:
   /finray/model/estimate (finray_interfaces/ModelEstimate)
   /finray/model/joint_states (sensor_msgs/JointState): predicted relative link angles joint_1..N
   /finray/model/contact_wrench (geometry_msgs/WrenchStamped): estimated contact force
-  /diagnostics (diagnostic_msgs/DiagnosticArray), every ``diagnostics_period`` seconds
+  /diagnostics (diagnostic_msgs/DiagnosticArray), every ``diagnostics_period`` seconds: input rate,
+      dropped inputs (DAQ sequence gaps), converged / valid ratios, solve time and cycle time
+      (sample taken -> outputs published) p50 / p99 / max, load-cell and tracker residuals, why the
+      last invalid estimate was invalid, and the real-time settings in force
+
+Real-time settings (finray_model.realtime, docs/realtime.md), both off by default:
+``cpu_dma_latency:=0`` holds a PM QoS request that keeps idle CPUs out of slow sleep states while
+the node runs, ``realtime_priority:=50`` runs its threads under SCHED_FIFO. The 1 kHz latency tail
+on the development VM depends on them (benchmarks/results/model_node.md).
 
 The scene (YAML) chooses the model (finray_model.live); what was chosen and why is logged at
 start-up.  The three output messages are allocated once and refilled per sample (the same fields
@@ -24,6 +32,7 @@ import copy
 import gc
 import signal
 import sys
+import time
 from array import array
 
 import rclpy
@@ -38,6 +47,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from finray_interfaces.msg import DaqSample, ModelEstimate
+from finray_model.realtime import CpuLatencyRequest, set_realtime_priority
 from finray_model.convert import joint_names, sample_from_daq, tracked_from_joint_state
 from finray_model.frem.loads import FremError
 from finray_model.health import EstimatorHealth
@@ -46,6 +56,10 @@ from finray_model.live import build_live_model, contact_moment
 #: Logged once the node is subscribed and publishing (the bring-up waits for it).
 READY_MESSAGE = "ready: one estimate per /finray/daq sample"
 _LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
+
+
+class ParameterValueError(ValueError):
+    """A parameter value the node cannot run with (reported without a traceback, exit code 2)."""
 
 
 class OutputMessages:
@@ -60,9 +74,15 @@ class OutputMessages:
         self.joints = JointState(name=joint_names(n))
         self.wrench = WrenchStamped()
         self._headers = (self.estimate.header, self.joints.header, self.wrench.header)
+        self._angles = array("d")
 
     def fill(self, est) -> None:
         """Copy one estimate (finray_model.estimator.Estimate) into the three messages."""
+        self.fill_estimate(est)
+        self.fill_secondary(est)
+
+    def fill_estimate(self, est) -> None:
+        """The ModelEstimate (and the headers of all three)."""
         sec, nsec = divmod(int(est.stamp_ns), 1_000_000_000)
         for h in self._headers:
             h.stamp.sec, h.stamp.nanosec, h.frame_id = sec, nsec, est.frame_id
@@ -85,6 +105,11 @@ class OutputMessages:
         m.solve_time = float(est.solve_time)
         m.load_cell_residual = float(est.load_cell_residual)
         m.tracker_residual_rms = float(est.tracker_residual_rms)
+        self._angles = angles
+
+    def fill_secondary(self, est) -> None:
+        """The JointState and WrenchStamped, from the ModelEstimate filled last (:meth:`fill_estimate`)."""
+        m, angles = self.estimate, self._angles
         if len(self.joints.name) != len(angles):
             self.joints.name = joint_names(len(angles))
         self.joints.position = angles
@@ -114,9 +139,39 @@ class ModelNode(Node):
         p("input_queue_depth", 1000, ParameterDescriptor(
             description="queue of the /finray/daq subscription (sensor-data QoS otherwise) [samples]: at 1 kHz "
                         "the default 5 drops samples after any stall longer than 5 ms; 1000 = 1 s of input"))
+        p("cpu_dma_latency", -1, ParameterDescriptor(
+            description="hold a PM QoS CPU wake-up latency request of this many us while running "
+                        "(/dev/cpu_dma_latency; 0 = no idle states: the 1 kHz latency tail, "
+                        "docs/realtime.md); -1 = leave the machine's power management alone"))
+        p("realtime_priority", 0, ParameterDescriptor(
+            description="run every thread of the node under SCHED_FIFO at this priority (1..99; needs "
+                        "CAP_SYS_NICE or an rtprio limit, docs/realtime.md); 0 = the normal scheduler"))
         p("executor", "events", ParameterDescriptor(
             description="events (rclpy's C++ EventsExecutor: the 1 kHz budget) | single_threaded"))
         get = lambda name: self.get_parameter(name).value  # noqa: E731
+
+        latency_us = get("cpu_dma_latency")
+        if latency_us >= 0:
+            try:
+                self.cpu_latency = CpuLatencyRequest.acquire(latency_us)
+            except ValueError as err:
+                raise ParameterValueError(f"cpu_dma_latency: {err}") from None
+            log = self.get_logger().info if self.cpu_latency.held else self.get_logger().warning
+            log(f"cpu_dma_latency: {self.cpu_latency.describe()}")
+        elif latency_us == -1:
+            self.cpu_latency = None
+        else:
+            raise ParameterValueError(f"cpu_dma_latency must be -1 (off) or 0..2e9 us, got {latency_us}")
+        priority = get("realtime_priority")
+        if priority:
+            try:
+                self.realtime = set_realtime_priority(priority)
+            except ValueError as err:
+                raise ParameterValueError(f"realtime_priority: {err} (0 = off)") from None
+            log = self.get_logger().info if self.realtime.ok else self.get_logger().warning
+            log(f"realtime_priority: {self.realtime.describe()}")
+        else:
+            self.realtime = None
 
         live = build_live_model(get("scene"), fidelity=get("fidelity"), mode=get("mode"),
                                 max_tracker_age=get("max_tracker_age"), frame_id=get("frame_id"))
@@ -145,16 +200,24 @@ class ModelNode(Node):
         self.create_timer(get("diagnostics_period"), self.publish_diagnostics)
         self.get_logger().info(READY_MESSAGE)
 
+    def destroy_node(self) -> None:
+        if self.cpu_latency is not None:
+            self.cpu_latency.release()
+        super().destroy_node()
+
     def on_tracked(self, msg: JointState) -> None:
         self._tracked = tracked_from_joint_state(msg, self.estimator.chain.n)
 
     def on_daq(self, msg: DaqSample) -> None:
+        t0 = time.perf_counter()
         est = self.estimator.update(sample_from_daq(msg, tracked=self._tracked, use_load_cell=self._use_load_cell))
-        self.messages.fill(est)
-        self.publish_messages()
-        self.health.add(est)
+        self.messages.fill_estimate(est)
+        self.publish_messages(0, 1)  # the estimate first: the other two do not delay it
+        self.messages.fill_secondary(est)
+        self.publish_messages(1, 3)
+        self.health.add(est, time.perf_counter() - t0)
 
-    def publish_messages(self) -> None:
+    def publish_messages(self, first: int = 0, stop: int = 3) -> None:
         """Publish the current estimate, predicted link angles and contact wrench (to topics
         that have subscribers: an unread topic costs a serialisation per sample).
 
@@ -163,7 +226,8 @@ class ModelNode(Node):
         asked every sample, so a new subscriber gets the very next estimate.
         """
         readers = self._readers
-        for k, (pub, msg) in enumerate(self._outputs):
+        for k in range(first, stop):
+            pub, msg = self._outputs[k]
             if readers[k] or pub.get_subscription_count():
                 readers[k] = True
                 pub.publish(msg)
@@ -185,9 +249,13 @@ class ModelNode(Node):
             ("dropped_inputs", s.dropped_inputs), ("converged_ratio", f"{s.converged_ratio:.4f}"),
             ("valid_ratio", f"{s.valid_ratio:.4f}"), ("solve_time_p50_s", f"{s.solve_time_p50:.3e}"),
             ("solve_time_p99_s", f"{s.solve_time_p99:.3e}"), ("solve_time_max_s", f"{s.solve_time_max:.3e}"),
+            ("cycle_time_p50_s", f"{s.cycle_time_p50:.3e}"), ("cycle_time_p99_s", f"{s.cycle_time_p99:.3e}"),
+            ("cycle_time_max_s", f"{s.cycle_time_max:.3e}"),
             ("load_cell_residual_rms_N", f"{s.load_cell_residual_rms:.4g}"),
             ("tracker_residual_rms_rad", f"{s.tracker_residual_rms:.4g}"),
-            ("last_invalid_reason", s.last_message))]
+            ("last_invalid_reason", s.last_message),
+            ("cpu_dma_latency", self.cpu_latency.describe() if self.cpu_latency else "not requested"),
+            ("realtime_priority", self.realtime.describe() if self.realtime else "not requested"))]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
@@ -205,7 +273,7 @@ def main(args=None) -> int:
         signal.signal(sig, lambda signum, frame: stop.append(signum))
     try:
         node = ModelNode()
-    except FremError as err:  # a bad scene: say what is wrong, not a traceback
+    except (FremError, ParameterValueError) as err:  # a bad scene or parameter: say what, no traceback
         print(f"model_node: error: {err}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
