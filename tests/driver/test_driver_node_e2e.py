@@ -235,3 +235,34 @@ def test_bad_calibration_file_stops_the_node_with_a_clear_error(tmp_path):
                              env=env, capture_output=True, text=True, timeout=60)
         assert res.returncode == 2
         assert needle in res.stdout + res.stderr and str(path) in res.stdout + res.stderr
+
+
+def test_stops_the_motor_on_sigterm(tmp_path):
+    """`docker stop` and systemd send SIGTERM, not SIGINT: the node still stops the motor and exits 0."""
+    from finray_driver.simrig import SimConfig, SimRig
+
+    rig = SimRig(SimConfig(seed=5, boot_delay=0.2), link=tmp_path / "tty").start()
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src" / "finray_driver"), env.get("PYTHONPATH", "")])
+    log = tmp_path / "node.log"
+    try:
+        with log.open("w") as out:
+            proc = subprocess.Popen([sys.executable, "-m", "finray_driver.driver_node", "--ros-args",
+                                     "-p", f"port:={rig.port}"], env=env, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 60
+            while "reading " not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            sent = rig.stats.frames_sent
+            while rig.stats.frames_sent < sent + 500 and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)  # streaming to the node for half a second
+            assert rig.stats.frames_sent >= sent + 500, log.read_text()
+            n_before = len(rig.command_log())
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(15) == 0, log.read_text()
+        finally:
+            stop_process(proc)
+        assert "X" in [c.kind for _, c in rig.command_log()[n_before:]]
+        assert "motor stop acknowledged" in log.read_text()
+    finally:
+        rig.stop()

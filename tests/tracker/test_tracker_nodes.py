@@ -138,3 +138,29 @@ def test_file_mode(ros, tmp_path, vcam):
     spin_until(ex, lambda: len(sink.joints) >= 12)  # more than the file holds: it loops
     assert len(sink.joints) >= 12
     np.testing.assert_allclose(sink.joints[-1].position, theta, atol=0.005)
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_tracker_node_process_exits_0_on_sigint_and_sigterm(sig, tmp_path, ros_env):
+    """Ctrl-C and `docker stop` (SIGTERM) both end the node quietly with status 0."""
+    import signal
+    import subprocess
+    import sys
+
+    log = tmp_path / "node.log"
+    with log.open("w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "finray_tracker.tracker_node", "--ros-args",
+                                 "-p", "source:=topic"], env=ros_env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while "waiting for /finray/camera" not in log.read_text() and proc.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert "waiting for /finray/camera" in log.read_text(), log.read_text()
+        proc.send_signal(getattr(signal, sig))
+        assert proc.wait(timeout=15) == 0, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "Traceback" not in log.read_text()

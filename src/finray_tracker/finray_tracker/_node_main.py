@@ -1,11 +1,13 @@
 """The shared ``main`` of the tracker package's nodes (the ros2/examples pattern)."""
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 
 from .errors import TrackerError
@@ -14,17 +16,24 @@ from .errors import TrackerError
 def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     """Initialise rclpy, build the node with ``factory()`` and spin it until shutdown.
 
-    Ctrl-C ends quietly; an external shutdown exits with status 1; a :class:`TrackerError`
-    (bad parameters or files) is printed as ``"<name>: <message>"`` on stderr and exits with 1.
-    The node is destroyed and rclpy shut down in every case.
+    SIGINT and SIGTERM (Ctrl-C, ``docker stop``) end quietly with status 0: they only set a flag
+    that the spin loop checks every 0.1 s. An external shutdown exits with status 1; a
+    :class:`TrackerError` (bad parameters or files) is printed as ``"<name>: <message>"`` on
+    stderr and exits with 1. The node is destroyed and rclpy shut down in every case.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
     node = None
     try:
         node = factory()
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        if not stop:
+            sys.exit(1)
     except ExternalShutdownException:
         sys.exit(1)
     except TrackerError as err:

@@ -86,6 +86,7 @@ class TrackerNode(Node):
         if self._source == "topic":
             self.create_subscription(Image, "/finray/camera/image_raw", self._on_image, qos)
             self.create_subscription(CameraInfo, "/finray/camera/camera_info", self._on_info, qos)
+            self.get_logger().info("waiting for /finray/camera/camera_info and /finray/camera/image_raw")
         elif self._source in ("device", "file"):
             self._open_capture()
         else:
