@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("finray_model", "finray_driver", "finray_tracker"):
@@ -183,7 +184,7 @@ def main() -> int:
     target = "met" if p99 <= 2000 else "NOT met"
     text = "\n".join([
         "# finray_driver benchmark (benchmarks/bench_driver.py)", "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+        f"Machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
         f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after (other work was running).",
         f"Node at 1 kHz against the simulated rig over a pty for {node['duration']:.1f} s "
         f"({node['node_latency_n']} latency samples); dropped frames {node['dropped']}, bad lines {node['bad_lines']}; "

@@ -60,6 +60,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import numpy as np  # noqa: E402
+from _machine import cpu_name  # noqa: E402
 
 NS = 1_000_000_000
 
@@ -77,46 +78,20 @@ def _pct(a: np.ndarray, q: float) -> float:
 ECHO = "echo"  # the --executor value of the transport baseline: an echo node instead of the model node
 
 
-def echo_node(cpu_dma_latency: int = -1, realtime_priority: int = 0) -> int:
-    """The transport/executor floor: DaqSample in, a ModelEstimate carrying its stamp and seq out
-    (and an empty JointState and WrenchStamped), nothing computed; rclpy EventsExecutor."""
+def _helper_node(name: str, wire) -> int:
+    """Run a helper node in this process until SIGINT: ``wire(node)`` adds its topics; spun by the
+    EventsExecutor with spin_once, and rclpy's signal handlers off, as the model node does."""
     import signal as _signal
 
     import rclpy
-    from finray_interfaces.msg import DaqSample, ModelEstimate
-    from geometry_msgs.msg import WrenchStamped
     from rclpy.experimental import EventsExecutor
-    from rclpy.qos import qos_profile_sensor_data
     from rclpy.signals import SignalHandlerOptions
-    from sensor_msgs.msg import JointState
 
-    from finray_model.realtime import CpuLatencyRequest
-
-    # held as the model node holds it with -p cpu_dma_latency:=N, so the floor is measured alike
-    request = CpuLatencyRequest.acquire(cpu_dma_latency) if cpu_dma_latency >= 0 else None
-    print(f"cpu_dma_latency: {request.describe() if request else 'not requested'}", flush=True)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     _signal.signal(_signal.SIGINT, lambda *_: stop.append(1))
-    node = rclpy.create_node("finray_model")
-    if realtime_priority:
-        from finray_model.realtime import set_realtime_priority
-        print(f"realtime_priority: {set_realtime_priority(realtime_priority).describe()}", flush=True)
-    pubs = [node.create_publisher(t, name, qos_profile_sensor_data) for t, name in (
-        (ModelEstimate, "/finray/model/estimate"), (JointState, "/finray/model/joint_states"),
-        (WrenchStamped, "/finray/model/contact_wrench"))]
-    out = (ModelEstimate(), JointState(), WrenchStamped())
-
-    def on_daq(m) -> None:
-        for o in out:
-            o.header.stamp = m.header.stamp
-        out[0].input_seq = m.seq
-        for p, o in zip(pubs, out):
-            p.publish(o)
-
-    daq_qos = copy.copy(qos_profile_sensor_data)
-    daq_qos.depth = 1000  # as the model node's input_queue_depth
-    node.create_subscription(DaqSample, "/finray/daq", on_daq, daq_qos)
+    node = rclpy.create_node(name)
+    wire(node)
     ex = EventsExecutor()
     ex.add_node(node)
     while not stop and rclpy.ok():
@@ -124,34 +99,58 @@ def echo_node(cpu_dma_latency: int = -1, realtime_priority: int = 0) -> int:
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
+
+
+def echo_node(cpu_dma_latency: int = -1, realtime_priority: int = 0) -> int:
+    """The transport/executor floor: DaqSample in, a ModelEstimate carrying its stamp and seq out
+    (and an empty JointState and WrenchStamped), nothing computed; rclpy EventsExecutor. Takes the
+    real-time settings as the model node takes them, so the floor is measured alike."""
+    from finray_interfaces.msg import DaqSample, ModelEstimate
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    from finray_model.realtime import RealtimeSettings
+
+    held: list[RealtimeSettings] = []
+
+    def wire(node) -> None:
+        # as the model node takes them (after the node: the middleware's threads exist), held until exit
+        held.append(RealtimeSettings.apply(cpu_dma_latency, realtime_priority))
+        for _, line in held[0].report():
+            print(line, flush=True)
+        pubs = [node.create_publisher(t, topic, qos_profile_sensor_data) for t, topic in (
+            (ModelEstimate, "/finray/model/estimate"), (JointState, "/finray/model/joint_states"),
+            (WrenchStamped, "/finray/model/contact_wrench"))]
+        out = (ModelEstimate(), JointState(), WrenchStamped())
+
+        def on_daq(m) -> None:
+            for o in out:
+                o.header.stamp = m.header.stamp
+            out[0].input_seq = m.seq
+            for p, o in zip(pubs, out):
+                p.publish(o)
+
+        daq_qos = copy.copy(qos_profile_sensor_data)
+        daq_qos.depth = 1000  # as the model node's input_queue_depth
+        node.create_subscription(DaqSample, "/finray/daq", on_daq, daq_qos)
+
+    return _helper_node("finray_model", wire)
 
 
 def listen_node() -> int:
     """Subscribes to the node's three outputs and does nothing (the profile's remote reader)."""
-    import signal as _signal
-
-    import rclpy
     from finray_interfaces.msg import ModelEstimate
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.experimental import EventsExecutor
     from rclpy.qos import qos_profile_sensor_data
-    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop: list[int] = []
-    _signal.signal(_signal.SIGINT, lambda *_: stop.append(1))
-    node = rclpy.create_node("finray_bench_listener")
-    for t, name in ((ModelEstimate, "/finray/model/estimate"), (JointState, "/finray/model/joint_states"),
-                    (WrenchStamped, "/finray/model/contact_wrench")):
-        node.create_subscription(t, name, lambda m: None, qos_profile_sensor_data)
-    ex = EventsExecutor()
-    ex.add_node(node)
-    while not stop and rclpy.ok():
-        ex.spin_once(timeout_sec=0.1)
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    def wire(node) -> None:
+        for t, topic in ((ModelEstimate, "/finray/model/estimate"), (JointState, "/finray/model/joint_states"),
+                         (WrenchStamped, "/finray/model/contact_wrench")):
+            node.create_subscription(t, topic, lambda m: None, qos_profile_sensor_data)
+
+    return _helper_node("finray_bench_listener", wire)
 
 
 def run_end_to_end(scene: str, rate: float, duration: float, warmup: float, executor: str,
@@ -453,16 +452,6 @@ def _reading(runs) -> list[str]:
     return out
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--scene", default="load_cell_test")
@@ -524,7 +513,7 @@ def main(argv=None) -> int:
 
     L = ["# Live model node: latency and dropped inputs at 1 kHz", "",
          f"`benchmarks/bench_model_node.py`, {time.strftime('%Y-%m-%d %H:%M')}, "
-         f"{_cpu_name()}"
+         f"{cpu_name()}"
          f" ({os.cpu_count()} cores), Python {platform.python_version()}, NumPy {np.__version__}; "
          f"load average at start {load:.2f} (the machine is shared: p99 and max are sensitive to it).", "",
          f"Command: `python benchmarks/bench_model_node.py {' '.join(sys.argv[1:] if argv is None else argv)}`", "",

@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src" / "finray_model"))
 
 from finray_model.frem.scene import load_scene  # noqa: E402
+from _machine import cpu_name  # noqa: E402
 from finray_model.replay.analysis import read_streams, replay  # noqa: E402
 from finray_model.replay.reader import open_bag  # noqa: E402
 from finray_model.replay.report import write_report  # noqa: E402
@@ -122,7 +123,7 @@ def main(argv=None) -> int:
     load = os.getloadavg()
     text = "\n".join([
         "# Replay benchmark (benchmarks/bench_replay.py)", "",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+        f"Machine: {cpu_name()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, one thread; load average at the end {load[0]:.2f} / {load[1]:.2f}.", "",
         f"## Throughput: default replay of a {opts.duration:g} s synthetic 1 kHz bag"
         + (" and of recorded bags" if opts.bag else "") + f" (median of {opts.repeats})", "",

@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src" / "finray_model"))
 
 import numpy as np  # noqa: E402
+from _machine import cpu_name  # noqa: E402
 
 from finray_model.frem import elastica as el  # noqa: E402
 from finray_model.frem.layouts import LAYOUTS, discretise  # noqa: E402
@@ -108,16 +109,6 @@ def timed(fn, min_time: float, max_reps: int, min_reps: int = 30) -> tuple[float
 
 def fmt_err(x: float, scale: float, digits: int = 3) -> str:
     return "–" if not math.isfinite(x) else f"{x * scale:.{digits}g}"
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def main(argv: list[str] | None = None) -> int:

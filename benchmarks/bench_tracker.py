@@ -23,6 +23,7 @@ from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from _machine import cpu_name  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("finray_model", "finray_tracker"):
@@ -85,7 +86,7 @@ def main(argv=None) -> int:
     thetas = motion(n)
     lines = [f"# finray_tracker benchmark", "",
              f"640 x 480 frames of the virtual camera, paper finger (9 dots / 9 ArUco tags), grasp-like motion; "
-             f"OpenCV {cv2.__version__}, cv2.setNumThreads(1), {platform.processor() or platform.machine()}, "
+             f"OpenCV {cv2.__version__}, cv2.setNumThreads(1), {cpu_name()}, "
              f"Python {platform.python_version()}. {n} frames per speed run (first frame excluded). "
              f"Load average at start {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (other jobs inflate p99 and the mean).", "",
              "## Speed (one core)", "",

@@ -27,6 +27,7 @@ from finray_model.frem.loads import MotorTorque  # noqa: E402
 from finray_model.frem.scene import load_scene  # noqa: E402
 from finray_model.frem.statics import StaticProblem  # noqa: E402
 from finray_bringup.supervisor import stop_process  # noqa: E402
+from msgcompare import assert_same  # noqa: E402  (tests/integration/msgcompare.py)
 
 SCENE = "load_cell_test"
 NS = 1_000_000_000
@@ -139,21 +140,6 @@ def _expected(scene, tau: float):
     return res
 
 
-def _same(a, b, path=""):
-    """Nested message dicts equal field for field (NaN equals NaN)."""
-    if isinstance(a, dict):
-        assert set(a) == set(b), path
-        for k in a:
-            _same(a[k], b[k], f"{path}.{k}")
-    elif isinstance(a, list):
-        assert len(a) == len(b), path
-        for k, (x, y) in enumerate(zip(a, b)):
-            _same(x, y, f"{path}[{k}]")
-    elif isinstance(a, float) and math.isnan(a):
-        assert isinstance(b, float) and math.isnan(b), (path, a, b)
-    else:
-        assert a == b and type(a) is type(b), (path, a, b)
-
 
 def test_node_messages_are_the_reference_conversion(scene):
     """The node's pre-allocated messages carry exactly what convert's field dicts give."""
@@ -178,9 +164,9 @@ def test_node_messages_are_the_reference_conversion(scene):
     out = OutputMessages(8)
     for e in estimates:
         out.fill(e)
-        _same(message_to_dict(out.estimate), message_to_dict(fill_message(ModelEstimate(), estimate_to_fields(e))))
-        _same(message_to_dict(out.joints), message_to_dict(fill_message(JointState(), joint_state_fields(e))))
-        _same(message_to_dict(out.wrench), message_to_dict(fill_message(WrenchStamped(), wrench_fields(e))))
+        assert_same(message_to_dict(out.estimate), message_to_dict(fill_message(ModelEstimate(), estimate_to_fields(e))))
+        assert_same(message_to_dict(out.joints), message_to_dict(fill_message(JointState(), joint_state_fields(e))))
+        assert_same(message_to_dict(out.wrench), message_to_dict(fill_message(WrenchStamped(), wrench_fields(e))))
 
 
 def test_sensorless_estimates_match_an_independent_static_solve(node, scene):
@@ -288,7 +274,7 @@ def test_bad_scene_exits_with_a_clear_error(ros_env, tmp_path):
 
 
 @pytest.mark.parametrize("param, why", [("cpu_dma_latency:=-5", "cpu_dma_latency must be -1 (off) or 0..2e9 us"),
-                                        ("realtime_priority:=120", "realtime_priority: real-time priority must be")])
+                                        ("realtime_priority:=120", "realtime_priority must be 0 (off) or 1..99, got 120")])
 def test_bad_realtime_setting_exits_with_a_clear_error(ros_env, param, why):
     out = subprocess.run([sys.executable, "-m", "finray_model.model_node", "--ros-args", "-p", f"scene:={SCENE}",
                           "-p", param], env=ros_env, capture_output=True, text=True, timeout=60)

@@ -18,6 +18,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # 
 
 from finray_model.convert import message_to_dict  # noqa: E402
 from finray_model.replay.reader import open_bag  # noqa: E402
+from msgcompare import assert_same  # noqa: E402  (tests/integration/msgcompare.py)
 
 
 def _messages(i: int):
@@ -63,20 +64,6 @@ def _publishers(node):
             "/finray/tracker/joint_states": node.create_publisher(JointState, "/finray/tracker/joint_states",
                                                                   qos_profile_sensor_data)}
 
-
-def _same(a, b, path=""):
-    if isinstance(a, dict):
-        assert set(a) == set(b), path
-        for k in a:
-            _same(a[k], b[k], f"{path}.{k}")
-    elif isinstance(a, list):
-        assert len(a) == len(b), path
-        for k, (x, y) in enumerate(zip(a, b)):
-            _same(x, y, f"{path}[{k}]")
-    elif isinstance(a, float):
-        assert a == float(b), (path, a, b)  # CDR keeps every bit
-    else:
-        assert a == b, (path, a, b)
 
 
 @pytest.fixture
@@ -127,7 +114,7 @@ def test_recorder_round_trip_of_every_custom_type(tmp_path, storage, ros_context
     assert qos["/finray/model/estimate"].reliability.name == "RELIABLE"
     for topic in pubs:
         for i, msg in enumerate(got[topic]):
-            _same(message_to_dict(sent[i][topic]), message_to_dict(msg), topic)
+            assert_same(message_to_dict(sent[i][topic]), message_to_dict(msg), topic, same_types=False)
 
 
 def _wait_for_subscriber(ex, pub, timeout=15.0):

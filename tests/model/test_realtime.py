@@ -6,7 +6,8 @@ import struct
 
 import pytest
 
-from finray_model.realtime import DEVICE, MAX_US, CpuLatencyRequest, read_effective, set_realtime_priority
+from finray_model.realtime import (DEVICE, MAX_US, CpuLatencyRequest, RealtimeSettings, read_effective,
+                                   set_realtime_priority)
 
 
 def test_writes_a_binary_int32_and_keeps_the_file_open_until_released(tmp_path):
@@ -107,3 +108,35 @@ def test_realtime_priority_reaches_every_thread_or_none():
     else:
         assert not r["ok"] and "SCHED_FIFO 7" in r["reason"], r
         assert all(p[0] != os.SCHED_FIFO for p in r["policy"].values()), r
+
+
+def test_settings_off_take_nothing():
+    settings = RealtimeSettings.apply(-1, 0)
+    assert settings.cpu_latency is None and settings.priority is None and settings.report() == []
+    assert settings.diagnostics() == [("cpu_dma_latency", "not requested"), ("realtime_priority", "not requested")]
+    settings.release()  # nothing to release: no error
+
+
+def test_settings_report_what_was_got_and_release_the_request(tmp_path):
+    dev = tmp_path / "dev"
+    dev.write_bytes(b"")
+    settings = RealtimeSettings.apply(0, 0, device=str(dev))
+    assert settings.report() == [(True, f"cpu_dma_latency: holding 0 us on {dev}")]
+    assert dict(settings.diagnostics())["cpu_dma_latency"] == f"holding 0 us on {dev}"
+    assert struct.unpack("i", dev.read_bytes()) == (0,)
+    settings.release()
+    assert not settings.cpu_latency.held
+    refused = RealtimeSettings.apply(0, 0, device=str(tmp_path / "missing"))
+    (ok, line), = refused.report()
+    assert not ok and line.startswith("cpu_dma_latency: not held (cannot open")
+
+
+@pytest.mark.parametrize("latency, priority, name", [(-2, 0, "cpu_dma_latency"), (MAX_US + 1, 0, "cpu_dma_latency"),
+                                                     (0, 100, "realtime_priority"), (-1, -3, "realtime_priority"),
+                                                     (-1, True, "realtime_priority")])
+def test_settings_out_of_range_name_the_parameter_and_take_nothing(latency, priority, name, tmp_path):
+    dev = tmp_path / "dev"
+    dev.write_bytes(b"")
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        RealtimeSettings.apply(latency, priority, device=str(dev))
+    assert dev.read_bytes() == b""  # the latency request was not taken before the priority was refused

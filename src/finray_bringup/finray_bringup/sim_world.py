@@ -78,18 +78,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim_world: error: {err}", file=sys.stderr)
         return 2
 
-    import signal
-
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
 
-    # SIGINT and SIGTERM end the world quietly (exit 0): they set a flag the spin loop checks
-    rclpy.init(args=["sim_world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    rclpy.init(args=["sim_world", *ros_args])
     nodes: list[Node] = []
     try:
         with rig:
@@ -114,12 +107,9 @@ def main(argv: list[str] | None = None) -> int:
             for node in nodes:
                 executor.add_node(node)
             try:
-                while not stop and rclpy.ok():
-                    executor.spin_once(timeout_sec=0.1)
-            except ExternalShutdownException:
-                return 1
-            if not stop:
-                return 1
+                executor.spin()
+            except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT / SIGTERM: a normal end
+                pass
         stats = rig.stats
         print(f"sim_world: sent {stats.frames_sent} frames, {stats.banners_sent} banners", flush=True)
     finally:

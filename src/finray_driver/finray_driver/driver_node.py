@@ -21,7 +21,6 @@ executor), and reconnects by itself when the port disappears and comes back.
 from __future__ import annotations
 
 import gc
-import signal
 import sys
 import threading
 import time
@@ -31,10 +30,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from finray_interfaces.msg import DaqSample
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -256,27 +254,19 @@ class DriverNode(Node):
 def main(args=None) -> None:
     """Entry point: ``driver_node`` / ``python -m finray_driver.driver_node --ros-args -p port:=...``.
 
-    SIGINT and SIGTERM (Ctrl-C, ``docker stop``, systemd) both stop the motor and exit 0; they only
-    set a flag that the spin loop checks every 0.1 s. An external shutdown exits 1, a bad
-    configuration 2.
+    SIGINT and SIGTERM (Ctrl-C, ``docker stop``, systemd) both stop the motor and exit 0: rclpy's
+    handlers end the spin with KeyboardInterrupt or ExternalShutdownException (the ros2/examples
+    idiom). A bad configuration exits 2.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    rclpy.init(args=args)
     node = None
     code = 0
     try:
         node = DriverNode()
         gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses at 1 kHz
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-        if not stop:
-            code = 1
-    except ExternalShutdownException:
-        code = 1
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
     except DriverError:
         code = 2
     finally:

@@ -47,7 +47,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from finray_interfaces.msg import DaqSample, ModelEstimate
-from finray_model.realtime import CpuLatencyRequest, set_realtime_priority
+from finray_model.realtime import RealtimeSettings
 from finray_model.convert import joint_names, sample_from_daq, tracked_from_joint_state
 from finray_model.frem.loads import FremError
 from finray_model.health import EstimatorHealth
@@ -150,28 +150,12 @@ class ModelNode(Node):
             description="events (rclpy's C++ EventsExecutor: the 1 kHz budget) | single_threaded"))
         get = lambda name: self.get_parameter(name).value  # noqa: E731
 
-        latency_us = get("cpu_dma_latency")
-        if latency_us >= 0:
-            try:
-                self.cpu_latency = CpuLatencyRequest.acquire(latency_us)
-            except ValueError as err:
-                raise ParameterValueError(f"cpu_dma_latency: {err}") from None
-            log = self.get_logger().info if self.cpu_latency.held else self.get_logger().warning
-            log(f"cpu_dma_latency: {self.cpu_latency.describe()}")
-        elif latency_us == -1:
-            self.cpu_latency = None
-        else:
-            raise ParameterValueError(f"cpu_dma_latency must be -1 (off) or 0..2e9 us, got {latency_us}")
-        priority = get("realtime_priority")
-        if priority:
-            try:
-                self.realtime = set_realtime_priority(priority)
-            except ValueError as err:
-                raise ParameterValueError(f"realtime_priority: {err} (0 = off)") from None
-            log = self.get_logger().info if self.realtime.ok else self.get_logger().warning
-            log(f"realtime_priority: {self.realtime.describe()}")
-        else:
-            self.realtime = None
+        try:
+            self.realtime = RealtimeSettings.apply(get("cpu_dma_latency"), get("realtime_priority"))
+        except ValueError as err:
+            raise ParameterValueError(str(err)) from None
+        for ok, line in self.realtime.report():
+            (self.get_logger().info if ok else self.get_logger().warning)(line)
 
         live = build_live_model(get("scene"), fidelity=get("fidelity"), mode=get("mode"),
                                 max_tracker_age=get("max_tracker_age"), frame_id=get("frame_id"))
@@ -201,8 +185,7 @@ class ModelNode(Node):
         self.get_logger().info(READY_MESSAGE)
 
     def destroy_node(self) -> None:
-        if self.cpu_latency is not None:
-            self.cpu_latency.release()
+        self.realtime.release()
         super().destroy_node()
 
     def on_tracked(self, msg: JointState) -> None:
@@ -253,9 +236,7 @@ class ModelNode(Node):
             ("cycle_time_max_s", f"{s.cycle_time_max:.3e}"),
             ("load_cell_residual_rms_N", f"{s.load_cell_residual_rms:.4g}"),
             ("tracker_residual_rms_rad", f"{s.tracker_residual_rms:.4g}"),
-            ("last_invalid_reason", s.last_message),
-            ("cpu_dma_latency", self.cpu_latency.describe() if self.cpu_latency else "not requested"),
-            ("realtime_priority", self.realtime.describe() if self.realtime else "not requested"))]
+            ("last_invalid_reason", s.last_message), *self.realtime.diagnostics())]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)

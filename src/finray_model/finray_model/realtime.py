@@ -149,3 +149,51 @@ def set_realtime_priority(priority: int) -> RealtimePriority:
         done.append((tid, *old))
     return RealtimePriority(priority, True, f"SCHED_FIFO {priority} on {len(done)} threads",
                             [t for t, _, _ in done])
+
+
+@dataclass
+class RealtimeSettings:
+    """A node's real-time settings as its parameters give them: ``cpu_dma_latency`` (-1 = off, else
+    0..2e9 us) and ``realtime_priority`` (0 = off, else 1..99). What was got is in ``cpu_latency``
+    and ``priority`` (None when not requested); :meth:`report` gives the start-up log lines."""
+
+    cpu_latency: CpuLatencyRequest | None
+    priority: RealtimePriority | None
+
+    @classmethod
+    def apply(cls, cpu_dma_latency: int, realtime_priority: int, *, device: str = DEVICE) -> "RealtimeSettings":
+        """Take both (call once the node exists: the middleware's threads get the priority too).
+
+        Raises:
+            ValueError: a value outside its range, naming the parameter (nothing is taken then).
+        """
+        def is_int(v) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool)
+
+        if cpu_dma_latency != -1 and not (is_int(cpu_dma_latency) and 0 <= cpu_dma_latency <= MAX_US):
+            raise ValueError(f"cpu_dma_latency must be -1 (off) or 0..2e9 us, got {cpu_dma_latency!r}")
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if realtime_priority != 0 and not (is_int(realtime_priority) and lo <= realtime_priority <= hi):
+            raise ValueError(f"realtime_priority must be 0 (off) or {lo}..{hi}, got {realtime_priority!r}")
+        latency = CpuLatencyRequest.acquire(cpu_dma_latency, device) if cpu_dma_latency != -1 else None
+        priority = set_realtime_priority(realtime_priority) if realtime_priority else None
+        return cls(latency, priority)
+
+    def report(self) -> list[tuple[bool, str]]:
+        """(got it, line) per requested setting, for the start-up log."""
+        out = []
+        if self.cpu_latency is not None:
+            out.append((self.cpu_latency.held, f"cpu_dma_latency: {self.cpu_latency.describe()}"))
+        if self.priority is not None:
+            out.append((self.priority.ok, f"realtime_priority: {self.priority.describe()}"))
+        return out
+
+    def diagnostics(self) -> list[tuple[str, str]]:
+        """The two /diagnostics key/values."""
+        return [("cpu_dma_latency", self.cpu_latency.describe() if self.cpu_latency else "not requested"),
+                ("realtime_priority", self.priority.describe() if self.priority else "not requested")]
+
+    def release(self) -> None:
+        """Drop the CPU latency request (the priority ends with the process)."""
+        if self.cpu_latency is not None:
+            self.cpu_latency.release()
