@@ -25,6 +25,8 @@ from pathlib import Path
 
 from finray_bringup.supervisor import ProcessSpec, Supervisor
 from finray_common.run_dir import make_run_dir
+from finray_model.frem.errors import FremError
+from finray_model.frem_source import FREM_SOURCES, load_frem_source
 
 __all__ = ["SUITE_TOPICS", "SuiteOptions", "main", "suite_specs"]
 
@@ -67,6 +69,7 @@ class SuiteOptions:
     seed: int | None = None
     cpu_dma_latency: int = -1  # the model node's PM QoS request [us]; -1: none (docs/realtime.md)
     realtime_priority: int = 0  # the model node's SCHED_FIFO priority; 0: normal scheduling
+    frem_source: str = "scene"  # the model node's FREM parameters: scene | fitted
 
 
 def config_file(name: str) -> Path:
@@ -132,7 +135,13 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
             ProcessSpec(
                 "model",
                 _py(
-                    "finray_model.model_node", "--ros-args", "-p", f"scene:={opts.scene}", *realtime
+                    "finray_model.model_node",
+                    "--ros-args",
+                    "-p",
+                    f"scene:={opts.scene}",
+                    "-p",
+                    f"frem_source:={opts.frem_source}",
+                    *realtime,
                 ),
                 log=logs / "model.log",
                 ready_timeout=120.0,
@@ -234,6 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="scene YAML (path, or name of a shipped scene) for the model and the simulated finger",
     )
     p.add_argument(
+        "--frem-source",
+        choices=FREM_SOURCES,
+        default="scene",
+        help="where the model node's FREM parameters come from: 'scene' (as written: the "
+        "parabolic law) or 'fitted' (the scene's 'fitted:' file, fitted from its structure)",
+    )
+    p.add_argument(
         "--camera",
         default="virtual",
         help="'virtual' (rendered from the simulated finger; default), 'none', a video device "
@@ -322,6 +338,12 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(args.record)
     if args.record is not None:
         args.record.parent.mkdir(parents=True, exist_ok=True)
+    if args.model:  # a scene without a fitted file: say so now, not in the model node's log
+        try:
+            load_frem_source(args.scene, args.frem_source)
+        except FremError as err:
+            print(f"finray-bringup: error: {err}", file=sys.stderr)
+            return 2
     run_dir = args.run_dir or make_run_dir()
     run_dir.mkdir(parents=True, exist_ok=True)
     opts = SuiteOptions(
@@ -340,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         flush_period=args.flush_period,
         cpu_dma_latency=args.cpu_dma_latency,
         realtime_priority=args.realtime_priority,
+        frem_source=args.frem_source,
     )
     specs = suite_specs(opts, run_dir)
     print(

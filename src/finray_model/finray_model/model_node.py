@@ -20,7 +20,11 @@ the node runs, ``realtime_priority:=50`` runs its threads under SCHED_FIFO. The 
 on the development VM depends on them (benchmarks/results/model_node.md).
 
 The scene (YAML) chooses the model (finray_model.live); what was chosen and why is logged at
-start-up.  The three output messages are allocated once and refilled per sample (the same fields
+start-up.  ``frem_source`` picks where the FREM's parameters come from (finray_model.frem_source):
+``scene`` (as written: the paper's parabolic law) or ``fitted`` (the scene named by the scene's
+``fitted:`` key, fitted from its structure); the source, its file and the chain's stiffness are
+logged and reported in /diagnostics (``frem_source``, ``frem_scene_file``, ``frem_stiffness``).
+The three output messages are allocated once and refilled per sample (the same fields
 as finray_model.convert's estimate_to_fields / joint_state_fields / wrench_fields, without the
 per-sample dicts and message construction), and only to topics with subscribers (counted at 1 Hz
 once seen, not per sample): at 1 kHz the callback is the budget.  The default executor is rclpy's
@@ -54,6 +58,7 @@ from finray_model.convert import joint_names, sample_from_daq, tracked_from_join
 from finray_model.estimator import TrackedAngles
 from finray_model.estimator.types import FIDELITIES, MODES
 from finray_model.frem.loads import FremError
+from finray_model.frem_source import FREM_SOURCES, load_frem_source, stiffness_summary
 from finray_model.health import EstimatorHealth
 from finray_model.live import build_live_model, contact_moment
 from finray_model.realtime import RealtimeSettings
@@ -155,6 +160,14 @@ class ModelNode(Node):
             "sensorless | fused",
             check=one_of(MODES),
         )
+        p(
+            "frem_source",
+            "scene",
+            "where the FREM's parameters come from: scene (the scene as written, the paper's "
+            "parabolic law) | fitted (the scene named by its 'fitted:' key, fitted from the "
+            "structure by finray-design fit-frem)",
+            check=one_of(FREM_SOURCES),
+        )
         p("use_tracker", True, "subscribe to the tracker's link angles")
         p(
             "max_tracker_age",
@@ -210,8 +223,11 @@ class ModelNode(Node):
         for ok, line in self.realtime.report():
             (self.get_logger().info if ok else self.get_logger().warning)(line)
 
+        frem = load_frem_source(get("scene"), get("frem_source"))
+        self.frem_source = frem
+        self.get_logger().info(frem.summary())
         live = build_live_model(
-            get("scene"),
+            frem.path,
             fidelity=get("fidelity"),
             mode=get("mode"),
             max_tracker_age=get("max_tracker_age"),
@@ -315,6 +331,9 @@ class ModelNode(Node):
         )
         values: dict[str, str | int | float | bool] = {
             "scene": self.estimator.scene_name,
+            "frem_source": self.frem_source.source,
+            "frem_scene_file": str(self.frem_source.path),
+            "frem_stiffness": stiffness_summary(self.frem_source.scene),
             "fidelity": self.estimator.fidelity,
             "num_elements": self.estimator.chain.n,
             "input_rate_hz": f"{s.rate_hz:.1f}",

@@ -27,6 +27,12 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
     solver: {rtol: 1e-10, atol: 1e-12, gap_tol: 1e-12, max_iter: 100, max_step: 0.5,
              continuation: auto, branch: follow}
     reference: {...}                 # optional continuum reference (frem.elastica) for this scene
+    structure:                       # optional: the finger this FREM models, an opaque mapping
+      design: paper_optimum          #   (read by finray_sim; finray_model never imports
+      material: {youngs_modulus: 54.8e6}   #   finray_design)
+      contact: {type: plate, x: 0.048}
+    fitted: load_cell_test_fitted.yaml   # optional: the FREM scene fitted from that structure
+                                     #   (a file name in the same directory; Scene.fitted_path)
     experiment:                      # optional: what the live model node must serve
     (finray_model.live)
       inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all
@@ -176,6 +182,19 @@ class Scene:
     motor_gain: float = 1.0
     experiment: Experiment | None = None
     spec: Mapping | None = None
+    structure: Mapping[str, Any] | None = None
+    fitted: str | None = None
+
+    @property
+    def fitted_path(self) -> Path | None:
+        """The file of the FREM scene fitted from this scene's structure (``fitted:``, beside
+        this scene's file), None when the scene names none."""
+        if self.fitted is None:
+            return None
+        path = Path(self.fitted)
+        if self.source is not None and not path.is_absolute():
+            path = self.source.parent / path
+        return path
 
     def problem(self) -> StaticProblem:
         """The packed static problem (build once, solve many times)."""
@@ -375,6 +394,8 @@ def scene_from_mapping(
         "solver",
         "reference",
         "experiment",
+        "structure",
+        "fitted",
     }
     unknown = set(data) - known
     if unknown:
@@ -412,6 +433,12 @@ def scene_from_mapping(
         sopts["continuation"] = {"true": True, "false": False, "always": True, "never": False}.get(
             sopts["continuation"].lower(), sopts["continuation"]
         )
+    structure = data.get("structure")
+    if structure is not None and not isinstance(structure, Mapping):
+        raise SceneError(f"{where}: structure must be a mapping, got {structure!r}")
+    fitted = data.get("fitted")
+    if fitted is not None and (not isinstance(fitted, str) or not fitted.strip()):
+        raise SceneError(f"{where}: fitted must be a scene file name, got {fitted!r}")
     scene = Scene(
         str(data.get("name", source.stem if source else "scene")),
         chain,
@@ -427,6 +454,8 @@ def scene_from_mapping(
         gain,
         experiment,
         data,
+        None if structure is None else dict(structure),
+        fitted,
     )
     scene.problem()  # validate every option and load against the chain now
     return scene

@@ -1,0 +1,117 @@
+"""Where the FREM's parameters come from: the scene itself, or the FREM fitted from its structure.
+
+A scene (finray_model.frem.scene) models a finger whose structural design it may name
+(``structure:``); ``fitted:`` names the FREM scene fitted from that structure by
+``finray-design fit-frem`` (a file in the same directory).  Source ``"scene"`` is the scene as
+written (the paper's parabolic stiffness law, Table V); ``"fitted"`` is that fitted scene.  The
+model node (``frem_source``), ``finray-bringup --frem-source`` and ``finray-replay
+--frem-source`` resolve a source here, so that all three say the same thing and fail the same
+way.  No rclpy.  See docs/replay.md ("FREM sources").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from finray_model.frem.errors import SceneError
+from finray_model.frem.scene import Scene, load_scene, scene_path
+
+__all__ = [
+    "FREM_SOURCES",
+    "SOURCE_LABELS",
+    "FremSource",
+    "FremSourceError",
+    "available_sources",
+    "load_frem_source",
+    "stiffness_summary",
+]
+
+#: The FREM parameter sources, in report order.
+FREM_SOURCES = ("scene", "fitted")
+
+#: How the reports name each source (the rows of the model-form table).
+SOURCE_LABELS = {
+    "scene": "FREM (parabolic law)",
+    "fitted": "FREM (fitted from the structure)",
+}
+
+
+class FremSourceError(SceneError):
+    """A FREM source that cannot be loaded (unknown, or a scene without a fitted file)."""
+
+
+@dataclass(frozen=True)
+class FremSource:
+    """A resolved FREM source.
+
+    Attributes:
+        source: "scene" or "fitted".
+        scene: the scene the FREM is built from (for "fitted": the fitted scene).
+        base: the scene the source was resolved from (the one naming ``fitted:``).
+        path: the file ``scene`` was read from.
+    """
+
+    source: str
+    scene: Scene
+    base: Scene
+    path: Path
+
+    @property
+    def label(self) -> str:
+        return SOURCE_LABELS[self.source]
+
+    def summary(self) -> str:
+        """One line: source, file and the chain's stiffness (what the node logs at start)."""
+        return (
+            f"FREM source {self.source} ({self.label}): {self.path.name}, "
+            f"{stiffness_summary(self.scene)}"
+        )
+
+
+def stiffness_summary(scene: Scene) -> str:
+    """The chain's joint stiffnesses k_1..k_N [N m/rad] in a few significant figures."""
+    k = np.asarray(scene.chain.stiffness, dtype=float)
+    return f"N = {k.size}, stiffness k = [" + ", ".join(f"{v:.4g}" for v in k) + "] N m/rad"
+
+
+def available_sources(scene: Scene) -> tuple[str, ...]:
+    """The sources a scene offers: ("scene", "fitted") if it names a fitted file, else
+    ("scene",)."""
+    return FREM_SOURCES if scene.fitted is not None else ("scene",)
+
+
+def load_frem_source(scene: str | Path | Scene, source: str = "scene") -> FremSource:
+    """Resolve a FREM source of a scene (file, shipped name, or a loaded Scene).
+
+    Raises:
+        FremSourceError: unknown source; "fitted" for a scene without a ``fitted:`` key, or
+            whose fitted file does not exist.
+        SceneError: an unreadable or invalid scene (the base or the fitted one).
+    """
+    if source not in FREM_SOURCES:
+        raise FremSourceError(
+            f"unknown FREM source {source!r}; choose from {', '.join(FREM_SOURCES)}"
+        )
+    if isinstance(scene, Scene):
+        base = scene
+        base_path = scene.source if scene.source is not None else Path(f"{scene.name}.yaml")
+    else:
+        base_path = scene_path(scene)
+        base = load_scene(base_path)
+    if source == "scene":
+        return FremSource("scene", base, base, base_path)
+    fitted = base.fitted_path
+    if fitted is None:
+        raise FremSourceError(
+            f"scene {base.name} ({base_path}) names no fitted FREM (no 'fitted:' key): FREM "
+            "source 'fitted' needs the scene fitted from its structure (finray-design fit-frem)"
+        )
+    if not fitted.is_file():
+        raise FremSourceError(
+            f"scene {base.name} ({base_path}) names the fitted FREM {base.fitted!r}, but "
+            f"{fitted} does not exist (write it with finray-design fit-frem)"
+        )
+    return FremSource("fitted", load_scene(fitted), base, fitted)
