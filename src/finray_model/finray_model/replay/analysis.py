@@ -380,10 +380,13 @@ class RunResult:
     fidelity_used: list[str]
     estimates: list[Estimate] | None = None
     cpu_time: float = math.nan  # process CPU time of the pass (excludes waiting for a busy CPU)
+    frem: str = "scene"  # where the FREM's parameters came from (finray_model.frem_source)
 
     @property
     def key(self) -> str:
-        return f"{self.fidelity}/{self.source}"
+        """``fidelity/source``; prefixed ``frem:`` for a FREM source other than the scene."""
+        run = f"{self.fidelity}/{self.source}"
+        return run if self.frem == "scene" else f"{self.frem}:{run}"
 
     @property
     def size(self) -> int:
@@ -831,11 +834,11 @@ class ReplayResult:
     warnings: list[str]
     options: dict[str, Any]
 
-    def run(self, fidelity: str, source: str = "sensorless") -> RunResult:
+    def run(self, fidelity: str, source: str = "sensorless", frem: str = "scene") -> RunResult:
         for r in self.runs:
-            if r.fidelity == fidelity and r.source == source:
+            if r.fidelity == fidelity and r.source == source and r.frem == frem:
                 return r
-        raise KeyError(f"{fidelity}/{source}")
+        raise KeyError(f"{frem}:{fidelity}/{source}")
 
 
 def replay(
@@ -851,6 +854,7 @@ def replay(
     table_window: str = "peak",
     estimator_options: dict | None = None,
     streams: Streams | None = None,
+    frem_source: str = "scene",
 ) -> ReplayResult:
     """Run the whole analysis on an open bag.
 
@@ -865,6 +869,9 @@ def replay(
         max_gap: largest gap between two estimates an interpolation may bridge [s].
         table_window: "peak" or "all" (see :func:`table_vi`).
         estimator_options: fields of the :class:`EstimatorConfig` the estimators are built with.
+        streams: the bag's streams, when already read (:func:`read_streams`).
+        frem_source: where ``scene``'s FREM parameters came from ("scene" or "fitted",
+            finray_model.frem_source): recorded in each run (its key is prefixed ``fitted:``).
     """
     fidelities = list(fidelities)
     for f in fidelities:
@@ -915,6 +922,8 @@ def replay(
                 uncertainty=True,
             )
         )
+    for r in runs:
+        r.frem = frem_source
     angles: dict[str, AngleComparison] = {}
     forces: dict[str, ForceComparison] = {}
     tables: dict[str, TableVI] = {}
@@ -962,6 +971,8 @@ def replay(
             "every": every,
             "max_gap": max_gap,
             "table_window": table_window,
+            "frem_sources": [frem_source],
+            "frem_scenes": {frem_source: getattr(scene, "name", "")},
             **opts,
         },
     )

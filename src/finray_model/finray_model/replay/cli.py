@@ -2,11 +2,15 @@
 
 Usage::
 
-    finray-replay BAG [--scene S] [--out DIR] [--fidelity F ... | all] [--write-bag OUT] [--force]
+    finray-replay BAG [--scene S] [--frem-source scene fitted] [--out DIR]
+                  [--fidelity F ... | all] [--write-bag OUT] [--force]
 
 BAG is a rosbag2 directory (sqlite3 or mcap) from ``finray-record`` or ``ros2 bag record``, or a
 single .db3/.mcap file.  The report (report.md, summary.json, PNG plots) goes to ``--out``
 (default ``<BAG>_replay`` beside the bag).  Nothing is overwritten without ``--force``.
+The estimator runs once per FREM source (``--frem-source``; default: the scene as written and,
+when the scene names one with ``fitted:``, the FREM fitted from its structure), and the report's
+model-form table sets each FREM's prediction against the truth (finray_model.replay.modelform).
 Exit status: 0 success, 2 the bag/scene/options cannot be used (the message says why).
 """
 
@@ -21,6 +25,7 @@ from pathlib import Path
 from finray_bag.errors import BagError
 from finray_model.estimator import FIDELITIES
 from finray_model.frem.loads import FremError
+from finray_model.frem_source import FREM_SOURCES, SOURCE_LABELS, available_sources
 from finray_model.replay.errors import ReplayError
 
 __all__ = ["build_parser", "main", "run"]
@@ -42,6 +47,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="scene YAML or the name of a shipped scene; default: the scene named in the bag's "
         f"recorded model estimates, else {DEFAULT_SCENE}",
+    )
+    ap.add_argument(
+        "--frem-source",
+        nargs="+",
+        choices=FREM_SOURCES,
+        default=None,
+        metavar="SRC",
+        help="FREM parameter sources to run the estimator with, once each: 'scene' (the scene "
+        "as written: the parabolic law) and/or 'fitted' (the scene's 'fitted:' file, fitted from "
+        "its structure); default: both when the scene names a fitted file, else scene",
+    )
+    ap.add_argument(
+        "--truth",
+        default="structure",
+        help="what the tracker and the load cell measured, for the report's truth row "
+        "('structure' on the simulated rig's structural plant, e.g. 'experiment' on the bench)",
     )
     ap.add_argument(
         "--out", type=Path, default=None, help="report directory (default: <BAG>_replay)"
@@ -171,8 +192,10 @@ def run(opts: argparse.Namespace, out=None) -> int:
     stdout)."""
     out = sys.stdout if out is None else out
     from finray_bag.reader import open_bag
+    from finray_model.frem_source import load_frem_source
     from finray_model.replay.analysis import replay
-    from finray_model.replay.report import write_report
+    from finray_model.replay.modelform import merge_results
+    from finray_model.replay.report import model_form_or_none, write_report
     from finray_model.replay.writebag import merge_estimates, write_model_bag
 
     t0 = time.perf_counter()
@@ -194,23 +217,41 @@ def run(opts: argparse.Namespace, out=None) -> int:
                     recorded = str(bag.deserialize(data, conn.msgtype, conn.topic).scene) or None
                     break
         scene, note = _scene(opts.scene, recorded)
-        # replay() reads the streams itself: its real-time factor counts reading the bag too
-        result = replay(
-            bag,
-            scene,
-            fidelities=fidelities,
-            fused=not opts.no_fused,
-            every=opts.every,
-            keep_estimates=opts.write_bag is not None,
-            progress=progress,
-            max_gap=opts.max_gap,
-            table_window=opts.table_window,
-            estimator_options={
-                "torque_sigma": opts.torque_sigma,
-                "tracker_sigma": opts.tracker_sigma,
-                "max_tracker_age": opts.max_tracker_age,
-            },
-        )
+        sources = list(dict.fromkeys(opts.frem_source or available_sources(scene)))
+        frems = [load_frem_source(scene, src) for src in sources]  # fail before any work
+        joints = {f.source: f.scene.chain.n for f in frems}
+        if len(set(joints.values())) > 1:
+            raise ReplayError(
+                f"the FREM sources model chains of different lengths ({joints} joints): the "
+                "model-form table compares them link by link"
+            )
+        results = []
+        streams = None
+        for i, frem in enumerate(frems):
+            # the first replay() reads the streams itself: its real-time factor counts reading
+            # the bag too; the others reuse them
+            res = replay(
+                bag,
+                frem.scene,
+                fidelities=fidelities,
+                fused=not opts.no_fused,
+                every=opts.every,
+                keep_estimates=opts.write_bag is not None and i == 0,
+                progress=progress,
+                max_gap=opts.max_gap,
+                table_window=opts.table_window,
+                estimator_options={
+                    "torque_sigma": opts.torque_sigma,
+                    "tracker_sigma": opts.tracker_sigma,
+                    "max_tracker_age": opts.max_tracker_age,
+                },
+                streams=streams,
+                frem_source=frem.source,
+            )
+            streams = res.streams
+            results.append(res)
+        result = merge_results(results)
+        result.options["truth"] = opts.truth
         if note:
             result.streams.warnings.append(note)
             result.warnings.append(note)
@@ -236,10 +277,18 @@ def run(opts: argparse.Namespace, out=None) -> int:
     )
     for row in result.speed:
         print(
-            f"  {row.key:28s} solve p50 {row.p50_us:8.1f} us  p99 {row.p99_us:8.1f} us  "
+            f"  {row.key:36s} solve p50 {row.p50_us:8.1f} us  p99 {row.p99_us:8.1f} us  "
             f"angle RMS {row.angle_rms:.3g} rad  force RMSE {row.force_rmse:.3g} N",
             file=out,
         )
+    mf = model_form_or_none(result)
+    if mf is not None:
+        for finding in mf.findings:
+            print(f"  model form: {finding}", file=out)
+    print(
+        "  FREM sources: " + ", ".join(f"{SOURCE_LABELS[f.source]} = {f.path.name}" for f in frems),
+        file=out,
+    )
     print(f"  report: {files['report.md']}", file=out)
     if written is not None:
         print(

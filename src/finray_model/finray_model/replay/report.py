@@ -2,12 +2,16 @@
 
 Files written into the output directory (:data:`REPORT_FILES`):
 
-- ``report.md``: bag summary, alignment, the Table VI layout per run, contact force against the
-  load cell, speed against error, warnings, the plots;
+- ``report.md``: bag summary, the model-form error (FREM predictions per FREM source against
+  the truth: tracker angles and load cell, in the layout of the paper's Table VI, with findings
+  in words: finray_model.replay.modelform), the Table VI layout per run, contact force against
+  the load cell, speed against error over fidelities and FREM sources, warnings, the plots;
 - ``summary.json``: the same numbers, machine-readable (SI units; solve times in microseconds);
 - ``angles.png``: tracked vs predicted link angles over time (one panel per joint);
 - ``force.png``: estimated contact force vs the load cell over time, with the motor torque;
-- ``errors.png``: histograms of the angle errors and of the force errors per run.
+- ``errors.png``: histograms of the angle errors and of the force errors per run;
+- ``model_form.png``: per link, the truth (tracker) against each FREM's prediction over the
+  motor torque, and the contact force against the load cell.
 """
 
 from __future__ import annotations
@@ -20,10 +24,24 @@ from typing import Any
 import numpy as np
 
 from finray_model.replay.analysis import ReplayResult
+from finray_model.replay.errors import ReplayError
+from finray_model.replay.modelform import ModelForm, model_form, prediction_run
 
-__all__ = ["PLOT_FILES", "REPORT_FILES", "fmt", "markdown", "summary_dict", "write_report"]
+__all__ = [
+    "MODEL_FORM_HEADING",
+    "PLOT_FILES",
+    "REPORT_FILES",
+    "SPEED_HEADING",
+    "fmt",
+    "markdown",
+    "model_form_or_none",
+    "summary_dict",
+    "write_report",
+]
 
-PLOT_FILES = ("angles.png", "force.png", "errors.png")
+PLOT_FILES = ("angles.png", "force.png", "errors.png", "model_form.png")
+MODEL_FORM_HEADING = "Model-form error: FREM against the truth (layout of the paper's Table VI)"
+SPEED_HEADING = "Speed against error (errors against the truth: tracker angles, load cell)"
 REPORT_FILES = ("report.md", "summary.json", *PLOT_FILES)
 
 
@@ -46,6 +64,50 @@ def _num(x: Any) -> Any:
     if isinstance(x, (list, tuple)):
         return [_num(v) for v in x]
     return x
+
+
+def model_form_or_none(res: ReplayResult) -> ModelForm | None:
+    """The model-form table of a replay (finray_model.replay.modelform), None when the bag has
+    no truth stream or a FREM source no sensorless pass."""
+    try:
+        return model_form(res)
+    except ReplayError:
+        return None
+
+
+def _truth_label(res: ReplayResult) -> str:
+    return f"truth ({res.options.get('truth', 'structure')})"
+
+
+def _model_form_dict(mf: ModelForm, res: ReplayResult) -> dict[str, Any]:
+    return {
+        "truth_label": _truth_label(res),
+        "window": mf.window,
+        "threshold": mf.threshold,
+        "truth": {
+            "angles": _num(mf.truth_angles),
+            "force": _num(mf.truth_force),
+            "frames": mf.truth_frames,
+            "readings": mf.truth_readings,
+        },
+        "rows": {
+            row.source: {
+                "label": row.label,
+                "run": row.run_key,
+                "scene": res.options.get("frem_scenes", {}).get(row.source),
+                "angles": _num(row.angles),
+                "abs_error": _num(row.abs_error),
+                "error_pct": _num(row.error_pct),
+                "error_pct_of_max": _num(row.error_pct_of_max),
+                "force": _num(row.force),
+                "force_error_pct": _num(row.force_error_pct),
+                "frames": row.angle_frames,
+                "readings": row.force_readings,
+            }
+            for row in mf.rows
+        },
+        "findings": list(mf.findings),
+    }
 
 
 def summary_dict(res: ReplayResult) -> dict:
@@ -122,7 +184,13 @@ def summary_dict(res: ReplayResult) -> dict:
                 "peak_error_pct": _num(pp),
             }
         out["runs"][r.key] = entry
-    out["speed"] = [{k: _num(v) for k, v in vars(row).items()} for row in res.speed]
+    frem = {r.key: r.frem for r in res.runs}
+    out["speed"] = [
+        {"frem_source": frem.get(row.key, "scene"), **{k: _num(v) for k, v in vars(row).items()}}
+        for row in res.speed
+    ]
+    mf = model_form_or_none(res)
+    out["model_form"] = None if mf is None else _model_form_dict(mf, res)
     return out
 
 
@@ -168,6 +236,7 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
         [[f"`{k}`", f"`{v[0]}`", str(v[1])] for k, v in sorted(res.topics.items())],
     )
     L += [""]
+    L += _model_form_section(res, model_form_or_none(res))
 
     L += ["## Link angles (layout of the paper's Table VI)", ""]
     if not res.tables:
@@ -236,9 +305,11 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
         )
         L += ["", "Peak = readings where |motor torque| ≥ 98 % of its maximum (the hold).", ""]
 
-    L += ["## Speed against error", ""]
+    L += [f"## {SPEED_HEADING}", ""]
+    frem = {r.key: r.frem for r in res.runs}
     L += _table(
         [
+            "FREM",
             "run",
             "samples",
             "solve p50 [µs]",
@@ -253,6 +324,7 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
         ],
         [
             [
+                _source_label(frem.get(r.key, "scene")),
                 r.key,
                 str(r.samples),
                 fmt(r.p50_us),
@@ -271,7 +343,11 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
     L += [
         "",
         "Solve time = wall time of one `Estimator.update` (the live node's per-sample cost); the "
-        "real-time factor of a run is the data span it covers over its wall time.",
+        "real-time factor of a run is the data span it covers over its wall time.  The errors "
+        "are against the truth streams (the tracker's angles, the load cell), never against "
+        "another estimate: for a sensorless run they are the FREM's model-form error (plus "
+        "the sensors' noise); a fused run takes the tracked angles as an input, so its angle "
+        "error measures the fusion, not the model.",
         "",
     ]
     if plots:
@@ -283,6 +359,8 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
             "![contact force](force.png)",
             "",
             "![error histograms](errors.png)",
+            "",
+            "![model-form error: truth against each FREM](model_form.png)",
             "",
         ]
     L += [
@@ -298,6 +376,59 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
     if res.warnings:
         L += ["## Warnings", ""] + [f"- {w}" for w in res.warnings] + [""]
     return "\n".join(L)
+
+
+def _source_label(source: str) -> str:
+    from finray_model.frem_source import SOURCE_LABELS
+
+    return SOURCE_LABELS.get(source, f"FREM ({source})")
+
+
+def _model_form_section(res: ReplayResult, mf: ModelForm | None) -> list[str]:
+    L = [f"## {MODEL_FORM_HEADING}", ""]
+    if mf is None:
+        return [*L, "No truth stream (tracker or load cell) in the bag: no model-form error.", ""]
+    truth = _truth_label(res)
+    scenes = res.options.get("frem_scenes", {})
+    L += [
+        f"Truth = what the tracker measured from the finger's markers ({mf.truth_frames} frames) "
+        f"and the load cell ({mf.truth_readings} readings), means over {mf.window}.  Each FREM "
+        "row is that FREM's sensorless prediction from the motor torque alone (the run named "
+        "below), so FREM − truth is the model's form and parameter error (plus sensor noise).  "
+        "Error = 100 |FREM − truth| / |truth| (— where |truth| < 1 mrad); "
+        '"of max" = 100 |FREM − truth| / (largest |truth angle|).',
+        "",
+    ]
+    n = mf.truth_angles.size
+    header = ["", *[f"Link {i}" for i in range(1, n + 1)], "Contact force [N]"]
+    rows = [
+        [f"**{truth}** [rad]"] + [fmt(v, 3) for v in mf.truth_angles] + [fmt(mf.truth_force, 4)]
+    ]
+    for row in mf.rows:
+        rows.append(
+            [f"**{row.label}** [rad]"] + [fmt(v, 3) for v in row.angles] + [fmt(row.force, 4)]
+        )
+    for row in mf.rows:
+        rows.append(
+            [f"**Error: {row.label}**"]
+            + [fmt(v, 3, pct=True) for v in row.error_pct]
+            + [fmt(row.force_error_pct, 3, pct=True)]
+        )
+    for row in mf.rows:
+        rows.append(
+            [f"**Error of max: {row.label}**"]
+            + [fmt(v, 3, pct=True) for v in row.error_pct_of_max]
+            + [""]
+        )
+    L += _table(header, rows)
+    L += [""]
+    L += [
+        f"- {row.label}: run `{row.run_key}`"
+        + (f", scene `{scenes[row.source]}`" if row.source in scenes else "")
+        for row in mf.rows
+    ]
+    L += ["", "**What this means:**", ""] + [f"- {f}" for f in mf.findings] + [""]
+    return L
 
 
 def _thin(t: np.ndarray, *ys: np.ndarray, limit: int = 4000):
@@ -390,7 +521,62 @@ def _plots(res: ReplayResult, out: Path) -> list[Path]:
     files.append(out / "errors.png")
     fig.savefig(files[-1], dpi=90)
     plt.close(fig)
+    files.append(_model_form_plot(res, out / "model_form.png", plt))
     return files
+
+
+def _model_form_plot(res: ReplayResult, path: Path, plt: Any) -> Path:
+    """Per link: the tracker's angle (truth) and each FREM's sensorless prediction against the
+    motor torque; last panel: the contact force against the load cell."""
+    s = res.streams
+    sources = list(dict.fromkeys(r.frem for r in res.runs))
+    preds = [(src, prediction_run(res, src)) for src in sources]
+    n = res.runs[0].theta.shape[1] if res.runs else 0
+    cols = 3
+    rows_ = max(1, math.ceil((n + 1) / cols))
+    fig, axes = plt.subplots(rows_, cols, figsize=(12, 2.6 * rows_ + 0.8), squeeze=False)
+    truth = _truth_label(res)
+    for j in range(n + 1):
+        ax = axes[j // cols][j % cols]
+        if j < n and s.tracker is not None:
+            ax.plot(
+                s.daq.torque_at(s.tracker.t_ns),
+                s.tracker.theta[:, j],
+                ".",
+                ms=2,
+                color="k",
+                zorder=3,
+                label=truth,
+            )
+        elif j == n and s.load_cell is not None:
+            ax.plot(
+                s.daq.torque_at(s.load_cell.t_ns),
+                s.load_cell.force,
+                ".",
+                ms=2,
+                color="k",
+                zorder=3,
+                label=f"{truth}: load cell",
+            )
+        for src, run in preds:
+            if run is None:
+                continue
+            tau = s.daq.torque[run.daq_index]
+            y = run.theta[:, j] if j < n else run.force_magnitude
+            ok = run.converged
+            tt, yy = _thin(tau[ok], y[ok])
+            ax.plot(tt, yy, ".", ms=1.5, label=_source_label(src))
+        ax.set_ylabel(f"θ{j + 1} [rad]" if j < n else "contact force [N]")
+        ax.set_xlabel("motor torque [N m]")
+        ax.grid(alpha=0.3)
+    for k in range(n + 1, rows_ * cols):
+        axes[k // cols][k % cols].axis("off")
+    axes[0][0].legend(fontsize=7, loc="best", markerscale=4)
+    fig.suptitle("Model-form error: truth against each FREM's sensorless prediction")
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.07, top=0.93, wspace=0.3, hspace=0.45)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 def write_report(res: ReplayResult, out_dir: str | Path, *, plots: bool = True) -> dict[str, Path]:
