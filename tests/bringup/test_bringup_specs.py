@@ -109,7 +109,7 @@ def test_launch_file_declares_every_argument_it_reads():
         if c.func.id == "get" and c.args and isinstance(c.args[0], ast.Constant)
     }
     declared = {c.args[0].value for c in calls if c.func.id == "DeclareLaunchArgument"}
-    assert {"rig", "scene", "cpu_dma_latency", "realtime_priority"} <= read
+    assert {"rig", "scene", "frem_source", "cpu_dma_latency", "realtime_priority"} <= read
     assert read <= declared, read - declared
 
 
@@ -129,3 +129,40 @@ def test_run_directories_are_unique_and_under_the_runtime_directory(tmp_path, mo
     assert first.is_dir() and first.name.startswith("finray-run-")
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "absent"))
     assert make_run_dir().parent != tmp_path / "absent"
+
+
+def test_frem_source_reaches_the_model_node_and_a_missing_fitted_file_is_refused(tmp_path, capsys):
+    model = suite_specs(SuiteOptions(camera="none", frem_source="fitted"), tmp_path)[0]
+    assert model.name == "model" and _arg_after(model.argv, "scene:=load_cell_test") == "-p"
+    assert "frem_source:=fitted" in model.argv
+    assert "frem_source:=scene" in suite_specs(SuiteOptions(camera="none"), tmp_path)[0].argv
+    # a scene without a fitted file: refused before anything starts
+    plain = _scene_without_fitted(tmp_path)
+    run_dir = tmp_path / "run"
+    rc = main(
+        [
+            "--scene",
+            str(plain),
+            "--frem-source",
+            "fitted",
+            "--duration",
+            "1",
+            "--run-dir",
+            str(run_dir),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "names no fitted FREM" in err
+    assert not run_dir.exists()
+
+
+def _scene_without_fitted(d: Path) -> Path:
+    """The shipped load-cell scene without a ``fitted:`` key (whether or not it has one)."""
+    import yaml
+
+    from finray_model.frem.scene import SCENE_DIR
+
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    spec.pop("fitted", None)
+    (d / "plain.yaml").write_text(yaml.safe_dump(spec))
+    return d / "plain.yaml"

@@ -173,3 +173,80 @@ def test_console_script_registered():
         in (src / "finray_model/setup.py").read_text()
     )
     assert "finray-record = finray_bag.recorder:main" in (src / "finray_bag/setup.py").read_text()
+
+
+def _fitted_scene(d: Path) -> Path:
+    """A copy of load_cell_test naming ``fitted: stiff.yaml``, its stiffness x 1.5."""
+    import yaml
+
+    from finray_model.frem.scene import SCENE_DIR
+
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    (d / "base.yaml").write_text(yaml.safe_dump(dict(spec, fitted="stiff.yaml")))
+    stiff = dict(spec, name="stiff")
+    stiff["chain"] = dict(spec["chain"], stiffness={"law": "parabolic", "k1": 0.897 * 1.5})
+    (d / "stiff.yaml").write_text(yaml.safe_dump(stiff))
+    return d / "base.yaml"
+
+
+def test_both_frem_sources_by_default_when_the_scene_has_a_fitted_file(bag, tmp_path, capsys):
+    path, _ = bag
+    base = _fitted_scene(tmp_path)
+    out = tmp_path / "rep"
+    assert main([str(path), "--scene", str(base), "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "fitted:quasi_static/sensorless" in printed
+    assert "model form: FREM (fitted from the structure) cannot follow the truth" in printed
+    assert "model form: FREM (parabolic law) follows the truth" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["model_form"]["rows"]) == ["scene", "fitted"]
+    assert {"quasi_static/sensorless", "fitted:quasi_static/sensorless"} <= set(summary["runs"])
+    assert (out / "model_form.png").is_file()
+    # one source only, when asked
+    assert (
+        main(
+            [
+                str(path),
+                "--scene",
+                str(base),
+                "--out",
+                str(out),
+                "--force",
+                "--no-progress",
+                "--no-plots",
+                "--frem-source",
+                "fitted",
+                "--truth",
+                "experiment",
+            ]
+        )
+        == 0
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["model_form"]["rows"]) == ["fitted"]
+    assert summary["model_form"]["truth_label"] == "truth (experiment)"
+    assert "| **truth (experiment)** [rad]" in (out / "report.md").read_text()
+
+
+def test_fitted_source_without_a_fitted_file_is_one_line(bag, tmp_path, capsys):
+    path, _ = bag
+    plain = _scene_without_fitted(tmp_path)
+    rc = main(
+        [str(path), "--scene", str(plain), "--out", str(tmp_path / "r"), "--frem-source", "fitted"]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "names no fitted FREM (no 'fitted:' key)" in err
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
+
+
+def _scene_without_fitted(d: Path) -> Path:
+    """The shipped load-cell scene without a ``fitted:`` key (whether or not it has one)."""
+    import yaml
+
+    from finray_model.frem.scene import SCENE_DIR
+
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    spec.pop("fitted", None)
+    (d / "plain.yaml").write_text(yaml.safe_dump(spec))
+    return d / "plain.yaml"

@@ -71,6 +71,7 @@ def _nodes(context):
             parameters=[
                 {
                     "scene": scene,
+                    "frem_source": get("frem_source"),
                     "cpu_dma_latency": int(get("cpu_dma_latency")),
                     "realtime_priority": int(get("realtime_priority")),
                 }
@@ -107,6 +108,12 @@ def generate_launch_description():
             ),
             DeclareLaunchArgument(
                 "scene", default_value="load_cell_test", description="scene YAML path or name"
+            ),
+            DeclareLaunchArgument(
+                "frem_source",
+                default_value="scene",
+                description="the model's FREM parameters: scene (as written) or fitted (the "
+                "scene's fitted: file, fitted from its structure)",
             ),
             DeclareLaunchArgument(
                 "camera",

@@ -1,0 +1,228 @@
+"""Model-form error (finray_model.replay.modelform) on synthetic bags whose truth one chain made.
+
+The truth of a synthetic bag is the load-cell scene solved with the paper's chain (stiffness K).
+Replayed with that chain, the model-form error is ~0.  Replayed with the chain stiffened by
+s = 1.5 (a deliberately mis-parameterised "fitted" FREM), the expected prediction follows from a
+scaling law, not from the estimator: the statics sK theta = tau e_1 + J(theta)^T lambda equal
+K theta = (tau/s) e_1 + J^T (lambda/s), so the stiff chain at torque tau takes the true chain's
+angles at tau/s, with s times its contact force there.  Those are solved here directly with
+StaticProblem on the TRUE chain at tau/s and compared with the table's FREM row.  The truth rows
+are recomputed from the bag's written streams (tracker frames, load-cell readings).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from finray_bag.reader import open_bag
+from finray_model.frem.scene import SCENE_DIR, load_scene
+from finray_model.frem.statics import StaticProblem
+from finray_model.frem_source import FremSourceError, available_sources, load_frem_source
+from finray_model.replay import analysis as A
+from finray_model.replay.modelform import merge_results, model_form
+from finray_model.replay.report import MODEL_FORM_HEADING, summary_dict, write_report
+from finray_model.replay.synthetic import write_synthetic_bag
+
+SCALE = 1.5  # stiffness of the mis-parameterised FREM / the truth's
+FRACTION = 0.98  # the hold: |torque| >= 98 % of the peak (model_form's default)
+
+
+def _write_scenes(d: Path, *, truth_extra: list | None = None) -> tuple[Path, Path]:
+    """base.yaml (the shipped load-cell scene + ``fitted: stiff.yaml``) and stiff.yaml (its
+    stiffness x SCALE); ``truth_extra`` loads go into truth.yaml (the bag's finger)."""
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    base = dict(spec, fitted="stiff.yaml", structure={"design": "paper_optimum"})
+    (d / "base.yaml").write_text(yaml.safe_dump(base))
+    stiff = dict(spec, name="stiff")
+    stiff["chain"] = dict(spec["chain"], stiffness={"law": "parabolic", "k1": 0.897 * SCALE})
+    (d / "stiff.yaml").write_text(yaml.safe_dump(stiff))
+    truth = dict(spec, name="truth", loads=truth_extra or [])
+    (d / "truth.yaml").write_text(yaml.safe_dump(truth))
+    return d / "base.yaml", d / "truth.yaml"
+
+
+def _replay_both(bag_path: Path, base: Path) -> A.ReplayResult:
+    results = []
+    streams = None
+    with open_bag(bag_path) as bag:
+        for source in available_sources(load_scene(base)):
+            frem = load_frem_source(base, source)
+            res = A.replay(bag, frem.scene, streams=streams, frem_source=source, fused=False)
+            streams = res.streams
+            results.append(res)
+    return merge_results(results)
+
+
+@pytest.fixture(scope="module")
+def exact(tmp_path_factory):
+    """A noise-free bag of the paper's chain, replayed with it ("scene") and stiffened
+    ("fitted")."""
+    d = tmp_path_factory.mktemp("modelform")
+    base, _ = _write_scenes(d)
+    truth = write_synthetic_bag(d / "bag", load_scene(base), duration=1.2, daq_rate=500.0)
+    return d, base, truth, _replay_both(d / "bag", base)
+
+
+def _hold(t_ns: np.ndarray, truth) -> np.ndarray:
+    tau = np.interp(t_ns.astype(float), truth.daq_t_ns.astype(float), truth.torque)
+    return tau, np.abs(tau) >= FRACTION * np.abs(tau).max()
+
+
+def test_truth_rows_are_the_recorded_streams(exact):
+    _, _, truth, res = exact
+    mf = model_form(res)
+    _, frames = _hold(truth.frame_t_ns, truth)
+    _, readings = _hold(truth.load_t_ns, truth)
+    assert mf.truth_frames == int(frames.sum()) > 5 and mf.truth_readings == int(readings.sum())
+    np.testing.assert_allclose(mf.truth_angles, truth.frame_measured[frames].mean(axis=0))
+    assert mf.truth_force == pytest.approx(truth.load_force[readings].mean(), rel=1e-12)
+    assert [r.source for r in mf.rows] == ["scene", "fitted"]
+    assert [r.run_key for r in mf.rows] == [
+        "quasi_static/sensorless",
+        "fitted:quasi_static/sensorless",
+    ]
+
+
+def test_the_chain_that_made_the_truth_has_no_model_form_error(exact):
+    _, _, _, res = exact
+    row = model_form(res).rows[0]
+    assert row.label == "FREM (parabolic law)"
+    assert np.nanmax(row.abs_error) < 1e-6  # rad: the same chain, no noise
+    assert row.force_error_pct < 1e-4
+    assert "follows the truth" in model_form(res).findings[0]
+
+
+def test_a_stiffer_frem_errs_by_the_scaling_law(exact):
+    """The stiff FREM's row = the true chain solved directly at tau/s (angles) and s x its force
+    there, over the same frames and readings."""
+    _, base, truth, res = exact
+    mf = model_form(res)
+    row = mf.rows[1]
+    assert row.label == "FREM (fitted from the structure)" and row.source == "fitted"
+    scene = load_scene(base)
+    problem = StaticProblem(scene.chain, list(scene.contacts), rtol=1e-12, atol=1e-14)
+
+    def solve(tau: float):
+        res_ = problem.solve(tau / SCALE)
+        assert res_.success, res_.message
+        return res_
+
+    tau_f, frames = _hold(truth.frame_t_ns, truth)
+    expected_angles = np.mean([solve(t).theta for t in tau_f[frames]], axis=0)
+    tau_r, readings = _hold(truth.load_t_ns, truth)
+    expected_force = np.mean([SCALE * solve(t).multipliers.sum() for t in tau_r[readings]])
+    np.testing.assert_allclose(row.angles, expected_angles, atol=2e-6)
+    assert row.force == pytest.approx(expected_force, rel=1e-5)
+    # so its error is larger by the expected amount (theta(tau/s) against theta(tau))
+    loaded = np.abs(mf.truth_angles) >= 1e-3
+    expected_pct = (
+        100 * np.abs(expected_angles - mf.truth_angles)[loaded] / np.abs(mf.truth_angles[loaded])
+    )
+    np.testing.assert_allclose(row.error_pct[loaded], expected_pct, rtol=1e-4)
+    assert row.error_pct[0] > 20 > 1e-3 > mf.rows[0].error_pct[0]
+    fitted_finding = mf.findings[1]
+    assert fitted_finding.startswith("FREM (fitted from the structure) cannot follow the truth")
+    assert "links 1, 2, 3, 4 and 5" in fitted_finding and "more than 5 %" in fitted_finding
+
+
+def test_report_shows_the_table_and_the_findings(exact, tmp_path):
+    _, _, _, res = exact
+    write_report(res, tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert f"## {MODEL_FORM_HEADING}" in md
+    section = md.split(f"## {MODEL_FORM_HEADING}")[1].split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| **")]
+    assert [r.split("**")[1] for r in rows[:3]] == [
+        "truth (structure)",
+        "FREM (parabolic law)",
+        "FREM (fitted from the structure)",
+    ]
+    mf = model_form(res)
+    for finding in mf.findings:
+        assert finding in section
+    assert (tmp_path / "model_form.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    js = summary_dict(res)["model_form"]
+    assert js["rows"]["fitted"]["run"] == "fitted:quasi_static/sensorless"
+    np.testing.assert_allclose(js["truth"]["angles"], mf.truth_angles)
+    assert js["rows"]["fitted"]["scene"] == "stiff"
+    # the speed table lists both sources' runs
+    speed = md.split("## Speed against error")[1].split("\n## ")[0]
+    assert "fitted:quasi_static/sensorless" in speed and "FREM (parabolic law)" in speed
+
+
+def test_distal_links_the_chain_cannot_bend_are_said_in_words(tmp_path):
+    """Truth with a torque on joint 7 (the distal links bend without any load the FREM knows
+    of): the FREM keeps them at rest and the report says so."""
+    base, truth_scene = _write_scenes(
+        tmp_path, truth_extra=[{"type": "joint_torque", "joint": 7, "torque": -0.002}]
+    )
+    truth = write_synthetic_bag(tmp_path / "bag", load_scene(truth_scene), duration=0.8)
+    k7 = load_scene(truth_scene).chain.stiffness[6]
+    with open_bag(tmp_path / "bag") as bag:
+        res = A.replay(bag, load_scene(base), fused=False)
+    mf = model_form(res)
+    (row,) = mf.rows
+    assert mf.truth_angles[6] == pytest.approx(-0.002 / k7, rel=1e-6)  # a free link: theta = T/k
+    assert row.angles[6] == 0.0
+    (finding,) = mf.findings
+    assert "cannot follow the truth: at link 7" in finding
+    assert "the structure bends link 7" in finding and "keeps them (nearly) at rest" in finding
+    assert truth.frame_theta.shape[1] == 8
+
+
+def test_fitted_source_needs_a_fitted_file(tmp_path):
+    base, _ = _write_scenes(tmp_path)
+    spec = yaml.safe_load(base.read_text())
+    spec.pop("fitted")
+    (tmp_path / "plain.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(FremSourceError, match="names no fitted FREM \\(no 'fitted:' key\\)"):
+        load_frem_source(tmp_path / "plain.yaml", "fitted")
+    assert available_sources(load_scene(tmp_path / "plain.yaml")) == ("scene",)
+    (tmp_path / "stiff.yaml").unlink()
+    with pytest.raises(FremSourceError, match=r"stiff\.yaml does not exist"):
+        load_frem_source(base, "fitted")
+    with pytest.raises(FremSourceError, match="unknown FREM source 'both'"):
+        load_frem_source(base, "both")
+    scene = load_scene(base)
+    assert scene.fitted == "stiff.yaml" and scene.fitted_path == tmp_path / "stiff.yaml"
+    assert scene.structure == {"design": "paper_optimum"}
+
+
+def test_fitted_source_loads_the_fitted_chain(tmp_path):
+    base, _ = _write_scenes(tmp_path)
+    frem = load_frem_source(base, "fitted")
+    assert frem.path == tmp_path / "stiff.yaml" and frem.base.name == "load_cell_test"
+    np.testing.assert_allclose(
+        frem.scene.chain.stiffness, SCALE * load_scene("load_cell_test").chain.stiffness
+    )
+    assert f"k = [{0.897 * SCALE:.4g}," in frem.summary() and "stiff.yaml" in frem.summary()
+    plain = load_frem_source(base, "scene")
+    assert plain.scene.chain.stiffness[0] == pytest.approx(0.897) and plain.path == base
+
+
+@pytest.mark.parametrize(
+    "key, value, why",
+    [("fitted", 3, "fitted must be a scene file name"), ("structure", "x", "must be a mapping")],
+)
+def test_bad_structure_and_fitted_keys(tmp_path, key, value, why):
+    from finray_model.frem.errors import SceneError
+
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(dict(spec, **{key: value})))
+    with pytest.raises(SceneError, match=why):
+        load_scene(tmp_path / "s.yaml")
+
+
+def test_no_truth_stream_is_a_clear_error(tmp_path):
+    from finray_model.replay.errors import ReplayError
+
+    scene = load_scene("load_cell_test")
+    write_synthetic_bag(tmp_path / "b", scene, duration=0.3, topics=("/finray/motor/joint_states",))
+    with open_bag(tmp_path / "b") as bag:
+        res = A.replay(bag, scene)
+    with pytest.raises(ReplayError, match="neither tracker nor load cell"):
+        model_form(res)
