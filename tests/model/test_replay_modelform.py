@@ -67,7 +67,7 @@ def exact(tmp_path_factory):
     return d, base, truth, _replay_both(d / "bag", base)
 
 
-def _hold(t_ns: np.ndarray, truth) -> np.ndarray:
+def _hold(t_ns: np.ndarray, truth) -> tuple[np.ndarray, np.ndarray]:
     tau = np.interp(t_ns.astype(float), truth.daq_t_ns.astype(float), truth.torque)
     return tau, np.abs(tau) >= FRACTION * np.abs(tau).max()
 

@@ -2,11 +2,18 @@
 
 1. Bring-up (simulated board + virtual camera, driver, tracker, FREM model, recorder) running the
    paper's load-cell experiment (torque ramps to 0.4944 N m and holds) for ``--duration`` seconds,
-   recorded to ``OUT/bag``.
-2. ``finray-replay`` on that bag: reruns the model offline, compares with the simulated load cell
-   and the tracker, writes ``OUT/report/report.md`` with plots, and prints the validation table.
+   recorded to ``OUT/bag``.  The simulated finger is the structural plant (``--plant
+   structure``: the finray_design model of the real Fin Ray finger, not the FREM) when the
+   bring-up offers it.
+2. ``finray-replay`` on that bag with every FREM source the scene offers (the scene's parabolic
+   law and, when the scene names one, the FREM fitted from the structure): reruns the model
+   offline, compares each with the truth (the simulated load cell through the serial protocol
+   and the driver's calibration, the tracker's angles from rendered pixels), writes
+   ``OUT/report/report.md`` with plots, and prints the model-form table (paper Table VI
+   layout), the force table and speed against error.
 
-``OUT`` (default ``out/demo``) belongs to the demo: each run replaces it.
+``OUT`` (default ``out/demo``) belongs to the demo: each run replaces it.  README.md ("What
+`make demo` shows") says what this validates and what only real experiments can.
 """
 
 from __future__ import annotations
@@ -28,6 +35,11 @@ def _section(markdown: str, heading: str) -> str:
     return match.group(1).strip() if match else ""
 
 
+def _bringup_offers(option: str) -> bool:
+    """Whether finray-bringup has a command-line option (the structural plant's ``--plant``)."""
+    return any(option in a.option_strings for a in bringup.build_parser()._actions)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="finray-demo", description=__doc__.split("\n\n")[0])
     p.add_argument(
@@ -43,6 +55,18 @@ def main(argv: list[str] | None = None) -> int:
         "--storage", choices=["sqlite3", "mcap"], default="mcap", help="bag storage plugin"
     )
     p.add_argument(
+        "--plant",
+        default="structure",
+        help="the simulated finger: structure (the structural model, the default) or frem "
+        "(the estimator's own model: measures plumbing, not the model)",
+    )
+    p.add_argument(
+        "--frem-source",
+        nargs="+",
+        default=None,
+        help="FREM sources the replay runs (default: every source the scene offers)",
+    )
+    p.add_argument(
         "--fidelity",
         nargs="+",
         default=["quasi_static", "first_order"],
@@ -54,9 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     if out.exists():
         shutil.rmtree(out)
     bag, report_dir = out / "bag", out / "report"
+    plant = ["--plant", args.plant] if _bringup_offers("--plant") else []
+    finger = f"the {args.plant} plant" if plant else "the simulated rig's own plant (no --plant)"
     print(
-        f"== finray demo: {args.duration:g} s of the load-cell experiment on the simulated rig -> "
-        f"{bag}",
+        f"== finray demo: {args.duration:g} s of the load-cell experiment on the simulated rig "
+        f"({finger}) -> {bag}",
         flush=True,
     )
     rc = bringup.main(
@@ -71,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             args.scene,
             "--run-dir",
             str(out / "run"),
+            *plant,
         ]
     )
     if rc != 0 or not bag.exists():
@@ -82,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"\n== finray-replay {bag} --scene {args.scene}", flush=True)
     from finray_model.replay import cli as replay_cli
+    from finray_model.replay.report import MODEL_FORM_HEADING, SPEED_HEADING
 
+    truth = args.plant if plant else "simulated rig"
     rc = replay_cli.main(
         [
             str(bag),
@@ -91,8 +120,11 @@ def main(argv: list[str] | None = None) -> int:
             "--out",
             str(report_dir),
             "--force",
+            "--truth",
+            truth,
             "--fidelity",
             *args.fidelity,
+            *(["--frem-source", *args.frem_source] if args.frem_source else []),
         ]
     )
     report = report_dir / "report.md"
@@ -100,11 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"finray-demo: replay failed (exit {rc})", file=sys.stderr)
         return rc or 1
     text = report.read_text()
-    for heading in (
-        "Link angles (layout of the paper's Table VI)",
-        "Contact force vs load cell",
-        "Speed against error",
-    ):
+    for heading in (MODEL_FORM_HEADING, "Contact force vs load cell", SPEED_HEADING):
         body = _section(text, heading)
         if body:
             print(f"\n## {heading}\n\n{body}")

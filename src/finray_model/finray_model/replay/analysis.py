@@ -29,11 +29,13 @@ Alignment rules (docs/replay.md):
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -49,6 +51,8 @@ from finray_model.estimator import (
     TrackedAngles,
 )
 from finray_model.replay.errors import ReplayError
+
+_T = TypeVar("_T")
 
 __all__ = [
     "TOPICS",
@@ -114,7 +118,8 @@ class DaqStream:
 
     def torque_at(self, t_ns: np.ndarray) -> np.ndarray:
         """Motor torque interpolated at the given stamps."""
-        return np.interp(t_ns.astype(float), self.t_ns.astype(float), self.torque)
+        out: np.ndarray = np.interp(t_ns.astype(float), self.t_ns.astype(float), self.torque)
+        return out
 
 
 @dataclass
@@ -167,12 +172,15 @@ def _stamp(msg: Any, bag_ns: int) -> int:
     return ns if ns > 0 else int(bag_ns)
 
 
-def _progress(iterable, total: int, desc: str, enabled: bool):
+def _progress(iterable: Iterable[_T], total: int, desc: str, enabled: bool) -> Iterable[_T]:
     if not enabled:
         return iterable
     from tqdm import tqdm
 
-    return tqdm(iterable, total=total, desc=desc, unit="msg", leave=False, mininterval=0.5)
+    bar: Iterable[_T] = tqdm(
+        iterable, total=total, desc=desc, unit="msg", leave=False, mininterval=0.5
+    )
+    return bar
 
 
 def read_streams(bag: BagReader, *, n_joints: int | None = None, progress: bool = False) -> Streams:
@@ -195,8 +203,8 @@ def read_streams(bag: BagReader, *, n_joints: int | None = None, progress: bool 
     estimate_topic = TOPICS["estimate"] if bag.count(TOPICS["estimate"]) else None
     wanted = [t for t in (torque_topic, tracker_topic, wrench_topic) if t]
     total = sum(bag.count(t) for t in wanted) + (1 if estimate_topic else 0)
-    daq_rows: list[tuple] = []
-    trk_rows: list[tuple] = []
+    daq_rows: list[tuple[int, int, float, float, int]] = []
+    trk_rows: list[tuple[int, list[str], np.ndarray, np.ndarray]] = []
     wr_rows: list[tuple[int, float]] = []
     recorded_scene = None
     daq_raw: list[bytes] = []
@@ -310,7 +318,9 @@ _DAQ_FIELDS = (
 )
 
 
-def _daq_columns(bag: BagReader, msgtype: str, raws: list[bytes], bag_ns: list[int]):
+def _daq_columns(
+    bag: BagReader, msgtype: str, raws: list[bytes], bag_ns: list[int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(stamp, seq, torque, load or NaN, status) arrays of the DAQ messages: columnar
     (finray_bag/cdr.py) when the type is flat, else one message at a time."""
     cols = None
@@ -394,7 +404,8 @@ class RunResult:
 
     @property
     def force_magnitude(self) -> np.ndarray:
-        return np.hypot(self.force[:, 0], self.force[:, 1])
+        out: np.ndarray = np.hypot(self.force[:, 0], self.force[:, 1])
+        return out
 
 
 def fused_schedule(
@@ -420,7 +431,7 @@ def run_estimator(
     every: int = 1,
     keep: bool = False,
     progress: bool = False,
-    **estimator_kwargs,
+    **estimator_kwargs: Any,
 ) -> RunResult:
     """Rerun the estimator over the DAQ samples.
 
@@ -574,7 +585,8 @@ class AngleComparison:
     @property
     def error(self) -> np.ndarray:
         """predicted - measured (F, N) [rad] (NaN where not measured)."""
-        return self.predicted - self.measured
+        out: np.ndarray = self.predicted - self.measured
+        return out
 
     @property
     def n_frames(self) -> int:
@@ -630,7 +642,8 @@ def peak_window(torque: np.ndarray, fraction: float = 0.98) -> np.ndarray:
     a = np.abs(np.asarray(torque, dtype=float))
     if a.size == 0 or not np.isfinite(a).any():
         return np.zeros(a.size, dtype=bool)
-    return a >= fraction * np.nanmax(a)
+    out: np.ndarray = a >= fraction * np.nanmax(a)
+    return out
 
 
 @dataclass
@@ -678,16 +691,12 @@ def table_vi(
     return TableVI(cmp.key, m, p, pct, err, int(sel.sum()), label)
 
 
-class _quiet:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence NumPy's RuntimeWarnings (means of empty or all-NaN columns give NaN)."""
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        return self._w.__exit__(*exc)
+        yield
 
 
 @dataclass
@@ -702,7 +711,8 @@ class ForceComparison:
 
     @property
     def error(self) -> np.ndarray:
-        return self.estimated - self.measured
+        out: np.ndarray = self.estimated - self.measured
+        return out
 
     @property
     def n(self) -> int:
@@ -787,7 +797,10 @@ class SpeedRow:
 
 
 def speed_rows(
-    runs: Sequence[RunResult], angles: dict, forces: dict, streams: Streams
+    runs: Sequence[RunResult],
+    angles: Mapping[str, AngleComparison],
+    forces: Mapping[str, ForceComparison],
+    streams: Streams,
 ) -> list[SpeedRow]:
     """Solve-time percentiles per fidelity/source beside their angle and force errors."""
     rows = []
@@ -822,7 +835,7 @@ class ReplayResult:
 
     bag_path: str
     storage: str
-    topics: dict
+    topics: dict[str, tuple[str, int]]
     scene: str
     streams: Streams
     runs: list[RunResult]
@@ -852,7 +865,7 @@ def replay(
     progress: bool = False,
     max_gap: float = 0.01,
     table_window: str = "peak",
-    estimator_options: dict | None = None,
+    estimator_options: Mapping[str, Any] | None = None,
     streams: Streams | None = None,
     frem_source: str = "scene",
 ) -> ReplayResult:
@@ -893,7 +906,7 @@ def replay(
             f"tracker has {streams.tracker.theta.shape[1]} angles, the scene {n} joints"
         )
 
-    def make(fidelity: str, mode: str, **kw) -> Estimator:
+    def make(fidelity: str, mode: str, **kw: Any) -> Estimator:
         return Estimator.from_scene(scene, replace(config, fidelity=fidelity, mode=mode, **kw))
 
     runs: list[RunResult] = []

@@ -261,12 +261,12 @@ def _findings(
         if bad.size:
             errs = ", ".join(f"{row.abs_error[j]:.3g}" for j in bad)
             parts.append(
-                f"at {_links(bad.tolist())} its angles are off by {errs} rad, more than "
+                f"at {_links([int(j) for j in bad])} its angles are off by {errs} rad, more than "
                 f"{limit:.3g} % of the largest truth angle ({max_truth:.3g} rad)"
             )
             # links the structure bends but the chain leaves (nearly) straight
             still = [
-                j
+                int(j)
                 for j in bad
                 if abs(truth[j]) > threshold * max_truth
                 and abs(row.angles[j]) < 0.1 * abs(truth[j])
