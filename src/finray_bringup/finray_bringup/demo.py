@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(out)
     bag, report_dir = out / "bag", out / "report"
     plant = ["--plant", args.plant] if _bringup_offers("--plant") else []
-    finger = f"the {args.plant} plant" if plant else "the simulated rig's own plant (no --plant)"
+    finger = f"the {args.plant} plant" if plant else "the FREM plant: this bring-up has no --plant"
     print(
         f"== finray demo: {args.duration:g} s of the load-cell experiment on the simulated rig "
         f"({finger}) -> {bag}",
