@@ -226,3 +226,21 @@ def test_no_truth_stream_is_a_clear_error(tmp_path):
         res = A.replay(bag, scene)
     with pytest.raises(ReplayError, match="neither tracker nor load cell"):
         model_form(res)
+
+
+def test_a_scene_source_off_the_parabolic_law_is_named_by_its_scene(tmp_path):
+    from finray_model.frem_source import source_label
+
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    spec["name"] = "uniform"
+    spec["chain"] = dict(spec["chain"], stiffness={"law": "uniform", "value": 0.3})
+    (tmp_path / "u.yaml").write_text(yaml.safe_dump(spec))
+    assert source_label("scene", load_scene(tmp_path / "u.yaml")) == "FREM (scene uniform)"
+    assert source_label("scene", load_scene("load_cell_test")) == "FREM (parabolic law)"
+    base, _ = _write_scenes(tmp_path)
+    assert load_frem_source(base, "fitted").label == "FREM (fitted from the structure)"
+    truth = write_synthetic_bag(tmp_path / "bag", load_scene("load_cell_test"), duration=0.5)
+    with open_bag(tmp_path / "bag") as bag:
+        res = A.replay(bag, load_scene(tmp_path / "u.yaml"), fused=False)
+    (row,) = model_form(res).rows
+    assert row.label == "FREM (scene uniform)" and truth.theta.shape[1] == 8

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from finray_model.frem.chain import parabolic_law
 from finray_model.frem.errors import SceneError
 from finray_model.frem.scene import Scene, load_scene, scene_path
 
@@ -26,13 +27,15 @@ __all__ = [
     "FremSourceError",
     "available_sources",
     "load_frem_source",
+    "source_label",
     "stiffness_summary",
 ]
 
 #: The FREM parameter sources, in report order.
 FREM_SOURCES = ("scene", "fitted")
 
-#: How the reports name each source (the rows of the model-form table).
+#: How the reports name each source (the rows of the model-form table); a "scene" source whose
+#: stiffness is not the parabolic law is named by its scene instead (:func:`source_label`).
 SOURCE_LABELS = {
     "scene": "FREM (parabolic law)",
     "fitted": "FREM (fitted from the structure)",
@@ -61,7 +64,7 @@ class FremSource:
 
     @property
     def label(self) -> str:
-        return SOURCE_LABELS[self.source]
+        return source_label(self.source, self.scene)
 
     def summary(self) -> str:
         """One line: source, file and the chain's stiffness (what the node logs at start)."""
@@ -69,6 +72,18 @@ class FremSource:
             f"FREM source {self.source} ({self.label}): {self.path.name}, "
             f"{stiffness_summary(self.scene)}"
         )
+
+
+def source_label(source: str, scene: Scene | None = None) -> str:
+    """The report's name of a FREM source: :data:`SOURCE_LABELS`, except that a "scene" source
+    whose joint stiffnesses do not follow the parabolic law (eq. 19) is "FREM (scene NAME)"
+    (e.g. a fitted scene replayed as the bag's recorded scene)."""
+    label = SOURCE_LABELS.get(source, f"FREM ({source})")
+    if source == "scene" and scene is not None:
+        k = np.asarray(scene.chain.stiffness, dtype=float)
+        if not np.allclose(k, parabolic_law(float(k[0]), k.size), rtol=1e-9, atol=1e-12):
+            label = f"FREM (scene {scene.name})"
+    return label
 
 
 def stiffness_summary(scene: Scene) -> str:

@@ -50,6 +50,7 @@ from finray_model.estimator import (
     Sample,
     TrackedAngles,
 )
+from finray_model.frem_source import source_label
 from finray_model.replay.errors import ReplayError
 
 _T = TypeVar("_T")
@@ -986,6 +987,7 @@ def replay(
             "table_window": table_window,
             "frem_sources": [frem_source],
             "frem_scenes": {frem_source: getattr(scene, "name", "")},
+            "frem_labels": {frem_source: source_label(frem_source, scene)},
             **opts,
         },
     )

@@ -25,7 +25,7 @@ from pathlib import Path
 from finray_bag.errors import BagError
 from finray_model.estimator import FIDELITIES
 from finray_model.frem.loads import FremError
-from finray_model.frem_source import FREM_SOURCES, SOURCE_LABELS, available_sources
+from finray_model.frem_source import FREM_SOURCES, available_sources
 from finray_model.replay.errors import ReplayError
 
 __all__ = ["build_parser", "main", "run"]
@@ -286,7 +286,7 @@ def run(opts: argparse.Namespace, out=None) -> int:
         for finding in mf.findings:
             print(f"  model form: {finding}", file=out)
     print(
-        "  FREM sources: " + ", ".join(f"{SOURCE_LABELS[f.source]} = {f.path.name}" for f in frems),
+        "  FREM sources: " + ", ".join(f"{f.label} = {f.path.name}" for f in frems),
         file=out,
     )
     print(f"  report: {files['report.md']}", file=out)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from finray_model.frem_source import SOURCE_LABELS
+from finray_model.frem_source import source_label
 from finray_model.replay.analysis import ReplayResult, RunResult, peak_window
 from finray_model.replay.errors import ReplayError
 
@@ -182,6 +182,7 @@ def model_form(
     largest = np.abs(truth_angles[np.isfinite(truth_angles)])
     max_truth = float(largest.max()) if largest.size else math.nan
 
+    labels: Mapping[str, str] = res.options.get("frem_labels", {})
     rows: list[ModelFormRow] = []
     for source in sources:
         run = prediction_run(res, source)
@@ -219,7 +220,7 @@ def model_form(
         rows.append(
             ModelFormRow(
                 source,
-                SOURCE_LABELS.get(source, f"FREM ({source})"),
+                labels.get(source) or source_label(source),
                 run.key,
                 np.asarray(angles, dtype=np.float64),
                 np.asarray(err, dtype=np.float64),
@@ -327,9 +328,8 @@ def merge_results(results: Sequence[ReplayResult]) -> ReplayResult:
     warnings = list(dict.fromkeys(w for res in results for w in res.warnings))
     options = dict(first.options)
     options["frem_sources"] = [s for res in results for s in res.options.get("frem_sources", [])]
-    options["frem_scenes"] = {
-        s: res.scene for res in results for s in res.options.get("frem_sources", [])
-    }
+    for key in ("frem_scenes", "frem_labels"):
+        options[key] = {k: v for res in results for k, v in res.options.get(key, {}).items()}
     return ReplayResult(
         first.bag_path,
         first.storage,

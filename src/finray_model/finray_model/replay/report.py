@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from finray_model.frem_source import source_label
 from finray_model.replay.analysis import ReplayResult
 from finray_model.replay.errors import ReplayError
 from finray_model.replay.modelform import ModelForm, model_form, prediction_run
@@ -324,7 +325,7 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
         ],
         [
             [
-                _source_label(frem.get(r.key, "scene")),
+                _source_label(res, frem.get(r.key, "scene")),
                 r.key,
                 str(r.samples),
                 fmt(r.p50_us),
@@ -378,10 +379,9 @@ def markdown(res: ReplayResult, *, plots: bool = True) -> str:
     return "\n".join(L)
 
 
-def _source_label(source: str) -> str:
-    from finray_model.frem_source import SOURCE_LABELS
-
-    return SOURCE_LABELS.get(source, f"FREM ({source})")
+def _source_label(res: ReplayResult, source: str) -> str:
+    labels = res.options.get("frem_labels", {})
+    return str(labels.get(source) or source_label(source))
 
 
 def _model_form_section(res: ReplayResult, mf: ModelForm | None) -> list[str]:
@@ -565,7 +565,7 @@ def _model_form_plot(res: ReplayResult, path: Path, plt: Any) -> Path:
             y = run.theta[:, j] if j < n else run.force_magnitude
             ok = run.converged
             tt, yy = _thin(tau[ok], y[ok])
-            ax.plot(tt, yy, ".", ms=1.5, label=_source_label(src))
+            ax.plot(tt, yy, ".", ms=1.5, label=_source_label(res, src))
         ax.set_ylabel(f"θ{j + 1} [rad]" if j < n else "contact force [N]")
         ax.set_xlabel("motor torque [N m]")
         ax.grid(alpha=0.3)
