@@ -18,8 +18,10 @@ the FE.  docs/design_fast_model.md has the model, its conventions and its accura
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -178,6 +180,10 @@ class BeamResult:
         front_wall, back_wall: (m, 2) deformed wall centre lines, base to tip (world) [m].
         front_surface: (m, 2) deformed outer face of the front wall (world) [m].
         displacements: (n, 3) node dofs (u, v, theta) in the base frame.
+        load_factor: the load factor s of this state (1: full load).
+        states: the converged states at the ``stops`` of :func:`solve_problem` (each a result
+            like this one at its load factor, its curve up to there), in order; empty unless
+            stops were asked for.
     """
 
     converged: bool
@@ -197,6 +203,8 @@ class BeamResult:
     back_wall: FloatArray | None = None
     front_surface: FloatArray | None = None
     displacements: FloatArray | None = None
+    load_factor: float = 1.0
+    states: tuple[BeamResult, ...] = ()
 
 
 # ---------------------------------------------------------------------------- assembly
@@ -460,9 +468,32 @@ def _residual_step(
     return None
 
 
-def solve_problem(problem: BeamProblem, controls: BeamControls | None = None) -> BeamResult:
-    """Solve a meshed problem from load factor 0 to 1 (see the module docstring)."""
+def _check_stops(stops: Sequence[float]) -> tuple[float, ...]:
+    out = tuple(float(x) for x in stops)
+    if any(not (0.0 < x <= 1.0) for x in out) or any(b <= a for a, b in itertools.pairwise(out)):
+        raise DesignError(f"beam solve: stops must increase within (0, 1], got {out}")
+    return out
+
+
+def solve_problem(
+    problem: BeamProblem,
+    controls: BeamControls | None = None,
+    *,
+    stops: Sequence[float] = (),
+    on_state: Callable[[BeamResult], None] | None = None,
+) -> BeamResult:
+    """Solve a meshed problem from load factor 0 to 1 (see the module docstring).
+
+    Args:
+        problem: the meshed frame and its loads.
+        controls: load stepping, Newton and contact settings.
+        stops: load factors in (0, 1], increasing, where the adaptive stepping must land; the
+            state at each is returned in ``states`` (a load path; 1 is always solved).
+        on_state: called with each stop's state as it is reached (progress).
+    """
     ctl = controls or BeamControls()
+    pending = list(_check_stops(stops))
+    states: list[BeamResult] = []
     started = time.perf_counter()
     mesh = problem.mesh
     e_mod_width = float(np.max(mesh.axial[~mesh.rigid] / mesh.thickness[~mesh.rigid]))
@@ -502,6 +533,10 @@ def solve_problem(problem: BeamProblem, controls: BeamControls | None = None) ->
     while s < 1.0 - 1e-12:
         ds = min(ds, 1.0 - s)
         target = s + ds
+        # land on the next stop (and take it whole when it is just ahead: no sliver steps)
+        step = ds
+        if pending and target >= pending[0] - 1e-3 * ds:
+            target, step = pending[0], pending[0] - s
         starts = [q]
         if len(history) >= 2:  # secant predictor
             (s0, q0), (s1, q1) = history[-2], history[-1]
@@ -524,7 +559,7 @@ def solve_problem(problem: BeamProblem, controls: BeamControls | None = None) ->
             f_now = float(np.linalg.norm(system.contact_forces(q_new, target)[0]))
             if len(loads) >= 2 and forces[-1] > 0.0:
                 slope = (forces[-1] - forces[-2]) / (loads[-1] - loads[-2])
-                path_err = abs(f_now - (forces[-1] + slope * ds)) / max(f_now, 1e-3)
+                path_err = abs(f_now - (forces[-1] + slope * step)) / max(f_now, 1e-3)
                 if path_err > ctl.path_tol:
                     ok, reason = False, f"force off the extrapolated path by {path_err:.3g}"
         if not ok:
@@ -539,20 +574,42 @@ def solve_problem(problem: BeamProblem, controls: BeamControls | None = None) ->
         history = [*history[-1:], (s, q.copy())]
         loads.append(s)
         forces.append(f_now)
+        if pending and s >= pending[0]:
+            pending.pop(0)
+            states.append(
+                _result(
+                    system,
+                    q,
+                    _curve(problem, loads, forces),
+                    ctl,
+                    s,
+                    steps=steps,
+                    rejected=rejected,
+                    iterations=iterations,
+                    seconds=time.perf_counter() - started,
+                )
+            )
+            if on_state is not None:
+                on_state(states[-1])
         if nit <= ctl.easy_iterations:
             ds = min(ds * ctl.grow, ctl.max_step)
-    curve = ForceDisplacementCurve(
-        tuple(x * problem.load_scale for x in loads), tuple(forces), problem.load_name
-    )
-    return _result(
+    final = _result(
         system,
         q,
-        curve,
+        _curve(problem, loads, forces),
         ctl,
+        1.0,
         steps=steps,
         rejected=rejected,
         iterations=iterations,
         seconds=time.perf_counter() - started,
+    )
+    return replace(final, states=tuple(states)) if states else final
+
+
+def _curve(problem: BeamProblem, loads: list[float], forces: list[float]) -> ForceDisplacementCurve:
+    return ForceDisplacementCurve(
+        tuple(x * problem.load_scale for x in loads), tuple(forces), problem.load_name
     )
 
 
@@ -603,14 +660,16 @@ def _result(
     q: FloatArray,
     curve: ForceDisplacementCurve,
     ctl: BeamControls,
+    s: float,
     *,
     steps: int,
     rejected: int,
     iterations: int,
     seconds: float,
 ) -> BeamResult:
+    """The converged state q at load factor s with its metrics and shapes."""
     mesh, problem = system.mesh, system.problem
-    theta = system.theta(q, 1.0)
+    theta = system.theta(q, s)
     rot = _rotation(theta)
     u = q[: system.n_node_dofs].reshape(-1, 3)
     x = mesh.nodes + u[:, :2]
@@ -629,7 +688,7 @@ def _result(
         mesh.bending,
         mesh.shear_parameter,
     )
-    force, moment, per_object = system.contact_forces(q, 1.0)
+    force, moment, per_object = system.contact_forces(q, s)
     # outer face of the front wall and its contact state
     chain = mesh.front_chain
     normals = mesh.front_normals()
@@ -656,7 +715,9 @@ def _result(
     if problem.circles:
         c = problem.circles[0]
         wrap = wrap_angle(
-            surface, in_contact, np.array([c.start[0] + c.motion[0], c.start[1] + c.motion[1]])
+            surface,
+            in_contact,
+            np.array([c.start[0] + s * c.motion[0], c.start[1] + s * c.motion[1]]),
         )
     grad_int = np.zeros(system.ndof)
     frame_energy(
@@ -708,6 +769,7 @@ def _result(
         back_wall=world[mesh.back_chain],
         front_surface=surface,
         displacements=u.copy(),
+        load_factor=s,
     )
 
 
