@@ -129,3 +129,17 @@ def test_run_directories_are_unique_and_under_the_runtime_directory(tmp_path, mo
     assert first.is_dir() and first.name.startswith("finray-run-")
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "absent"))
     assert make_run_dir().parent != tmp_path / "absent"
+
+
+def test_plant_choice_reaches_the_simulated_rigs(tmp_path):
+    from finray_bringup.bringup import build_parser
+
+    assert build_parser().parse_args([]).plant == "structure"  # the independent finger
+    assert build_parser().parse_args(["--plant", "frem"]).plant == "frem"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--plant", "rigid"])
+    for plant in ("structure", "frem"):
+        world = suite_specs(SuiteOptions(camera="none", plant=plant), tmp_path)[-1]
+        assert world.name == "sim_world" and _arg_after(world.argv, "--plant") == plant
+        avr = suite_specs(SuiteOptions(rig="avr", camera="none", plant=plant), tmp_path)[-1]
+        assert avr.name == "avr_rig" and _arg_after(avr.argv, "--plant") == plant

@@ -230,7 +230,7 @@ def test_streams_1khz_for_10_s_without_losing_a_frame(rig_node):
     assert np.mean([d[3] for d in late]) == pytest.approx(0.3, abs=0.01)  # 0.5 x 0.6 N m stall
     assert np.mean([d[4] for d in late]) == pytest.approx(truth.load_force, abs=0.02)
     assert truth.load_force > 1.0
-    assert np.mean([d[7] for d in late]) == pytest.approx(truth.theta[0], abs=2e-3)
+    assert np.mean([d[7] for d in late]) == pytest.approx(truth.shaft_angle, abs=2e-3)
     assert all(d[6] == "finray_motor" and d[5] == 0 for d in late)
     stamps = np.array([d[1] for d in daq])
     assert np.all(np.diff(stamps) > 0)

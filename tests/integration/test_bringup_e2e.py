@@ -58,6 +58,8 @@ def recorded(request, tmp_path_factory):
             str(tmp / "run"),
             "--seed",
             "3",
+            "--plant",
+            "frem",  # the estimate is checked against the truth it shares the model with
         ],
         env=env,
         capture_output=True,

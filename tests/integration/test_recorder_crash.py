@@ -147,6 +147,8 @@ def test_sigkill_of_the_recorder_in_a_bring_up(tmp_path, ros_env, storage):
             str(tmp_path / "run"),
             "--seed",
             "3",
+            "--plant",
+            "frem",  # any finger: the FREM needs no structure table
         ],
         env=env,
         stdout=subprocess.DEVNULL,

@@ -234,7 +234,7 @@ def test_experiment_profile_is_the_papers_test():
 
 
 def test_rig_over_a_pty_with_experiment_and_unplug(tmp_path):
-    cfg = SimConfig(seed=5, boot_delay=0.05)
+    cfg = SimConfig(seed=5, boot_delay=0.05, plant="frem")  # the FREM's own theta_1 read below
     with SimRig(cfg, link=tmp_path / "tty") as rig:
         parser = P.FrameParser()
         with SerialLink(rig.port) as link:

@@ -7,6 +7,7 @@ first and the recorder last, so every message already published reaches the bag.
 
     finray-bringup                                  # simulated rig + virtual camera, until Ctrl-C
     finray-bringup --duration 20 --record out/run   # ... for 20 s, recorded to a bag
+    finray-bringup --plant frem                     # the simulated finger is the FREM itself
     finray-bringup --rig avr --camera none --duration 10   # real firmware on simavr (make firmware)
     finray-bringup --rig serial --port /dev/ttyACM0 --camera /dev/video0 --record bags/run1
 
@@ -55,6 +56,7 @@ class SuiteOptions:
     rig: str = "sim"
     port: str | None = None
     scene: str = "load_cell_test"
+    plant: str = "structure"
     camera: str = "virtual"
     experiment: bool = True
     tracker: bool = True
@@ -169,7 +171,7 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
         )
     )
     if opts.rig == "sim":
-        world = ["--link", port, "--scene", opts.scene]
+        world = ["--link", port, "--scene", opts.scene, "--plant", opts.plant]
         if opts.experiment:
             world.append("--experiment")
         if opts.camera != "virtual":
@@ -189,7 +191,7 @@ def suite_specs(opts: SuiteOptions, run_dir: Path) -> list[ProcessSpec]:
         specs.append(
             ProcessSpec(
                 "avr_rig",
-                _py("finray_sim.avr", "--pty", port),
+                _py("finray_sim.avr", "--pty", port, "--plant", opts.plant),
                 log=logs / "avr_rig.log",
                 ready_timeout=120.0,
                 ready=lambda: os.path.exists(port),
@@ -232,6 +234,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--scene",
         default="load_cell_test",
         help="scene YAML (path, or name of a shipped scene) for the model and the simulated finger",
+    )
+    p.add_argument(
+        "--plant",
+        choices=["structure", "frem"],
+        default="structure",
+        help="simulated rigs: the true finger, 'structure' (default: the finray_design structure "
+        "the scene names) or 'frem' (the scene's own FREM chain, the estimator's model)",
     )
     p.add_argument(
         "--camera",
@@ -328,6 +337,7 @@ def main(argv: list[str] | None = None) -> int:
         rig=args.rig,
         port=args.port,
         scene=args.scene,
+        plant=args.plant,
         camera=args.camera,
         experiment=args.experiment,
         tracker=args.tracker,

@@ -49,7 +49,7 @@ def _nodes(context):
     actions = [LogInfo(msg=f"finray: run directory {run_dir}")]
     if rig == "sim":
         port = os.path.join(run_dir, "tty")
-        world = ["--link", port, "--scene", scene, "--experiment"]
+        world = ["--link", port, "--scene", scene, "--plant", get("plant"), "--experiment"]
         if camera != "virtual":
             world.append("--no-camera")
         actions.append(node("finray_sim", "sim_world", arguments=world))
@@ -107,6 +107,11 @@ def generate_launch_description():
             ),
             DeclareLaunchArgument(
                 "scene", default_value="load_cell_test", description="scene YAML path or name"
+            ),
+            DeclareLaunchArgument(
+                "plant",
+                default_value="structure",
+                description="simulated rig's true finger: structure or frem",
             ),
             DeclareLaunchArgument(
                 "camera",

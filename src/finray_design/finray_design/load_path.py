@@ -60,6 +60,11 @@ class PlateContact:
         rest = {k: v for k, v in data.items() if k != "type"}
         return dataclass_from_mapping(cls, rest, source=source, kind="plate contact")
 
+    def check_on(self, design: Design) -> None:
+        """Raise DesignError unless the point is on the design's front face."""
+        if not design.base_x < self.x < design.base_x + design.height:
+            raise DesignError(f"plate contact: x = {self.x} m is not on the finger's front face")
+
 
 @dataclass(frozen=True)
 class PlatePath:
@@ -99,8 +104,7 @@ def plate_problem(
     """
     if not (math.isfinite(base_angle) and base_angle > 0.0):
         raise DesignError(f"plate path: the base angle must be positive, got {base_angle!r}")
-    if not design.base_x < plate.x < design.base_x + design.height:
-        raise DesignError(f"plate contact: x = {plate.x} m is not on the finger's front face")
+    plate.check_on(design)
     ctl = controls or BeamControls()
     mesh = mesh_frame(design, material, ctl.mesh, front_outer_x=(plate.x,))
     chain = mesh.front_chain

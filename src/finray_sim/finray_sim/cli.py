@@ -35,7 +35,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rate", type=int, default=1000, help="sample rate at boot [Hz]")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--plant", choices=["auto", "frem"], default="auto")
+    p.add_argument(
+        "--plant",
+        choices=["auto", "frem", "structure"],
+        default="auto",
+        help="the finger: 'structure' (= 'auto', default: the finray_design structure the "
+        "scene names, a cached table) or 'frem' (the FREM chain, the estimator's own model)",
+    )
+    p.add_argument(
+        "--scene",
+        default="load_cell_test",
+        help="scene (shipped name or YAML path) whose structure block the structural plant uses",
+    )
     p.add_argument("--torque-constant", type=float, default=0.35, help="true K_t [N m/A]")
     p.add_argument("--current-bias", type=float, default=0.0, help="INA219 offset [A]")
     p.add_argument("--boot-delay", type=float, default=0.3, help="bootloader time after reset [s]")
@@ -92,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             rate_hz=args.rate,
             seed=args.seed,
             plant=args.plant,
+            scene=args.scene,
             torque_constant=args.torque_constant,
             current_bias=args.current_bias,
             boot_delay=args.boot_delay,

@@ -65,10 +65,13 @@ class SimConfig:
     ``load_cell_offset`` [counts], ``load_cell_noise`` [counts RMS], ``hx711_rate`` [Hz] (10 or
     80).  Encoder: ``counts_per_rev``.  Board: ``rate_hz`` at boot, ``boot_delay`` (bootloader
     time after a reset) [s], ``watchdog_ms``, ``clock_skew_ppm`` (resonator error),
-    ``reset_on_open`` (treat the host's open/flush as a DTR reset).  Finger: ``plant`` ("frem" or
-    "auto", the same), ``contact_link``/``contact_offset`` (where the load cell touches) and
-    ``cell_gap`` [m], ``relaxation_time`` (None: c1/k1).  ``tx_buffer``: bytes the "USB bridge"
-    holds while the host does not read (beyond: frames lost, counted).
+    ``reset_on_open`` (treat the host's open/flush as a DTR reset).  Finger: ``plant``
+    ("structure", the default "auto": the structural finger ``scene``'s ``structure:`` block
+    names, its table cached under ``cache_dir`` (None: the default, finray_sim.structure_cache);
+    "frem": the FREM equilibrium with ``contact_link``/``contact_offset`` (where the load cell
+    touches) and ``cell_gap`` [m]), ``relaxation_time`` (None: the plant's, c1/k1).
+    ``tx_buffer``: bytes the "USB bridge" holds while the host does not read (beyond: frames
+    lost, counted).
     """
 
     rate_hz: int = 1000
@@ -91,6 +94,8 @@ class SimConfig:
     clock_skew_ppm: float = 150.0
     reset_on_open: bool = True
     plant: str = "auto"
+    scene: str = "load_cell_test"
+    cache_dir: str | None = None
     contact_link: int = 5
     contact_offset: float = 0.005
     cell_gap: float = 0.0
@@ -125,8 +130,8 @@ class SimConfig:
         ):
             if not getattr(self, name) >= 0:
                 raise SimError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.plant not in ("auto", "frem"):
-            raise SimError(f"plant must be 'auto' or 'frem', got {self.plant!r}")
+        if self.plant not in ("auto", "frem", "structure"):
+            raise SimError(f"plant must be 'frem', 'structure' or 'auto', got {self.plant!r}")
 
     @property
     def torque_offset(self) -> float:

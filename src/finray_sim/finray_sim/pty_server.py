@@ -4,7 +4,8 @@
 symlink that it removes and recreates for unplug/replug; the input flush pyserial does on opening
 a port is taken as the DTR reset edge (the pty's packet mode reports it), so the host sees a reset
 and a banner exactly as with the board. ``state()`` gives the true joint angles, forces and torque
-(thread-safe) for a virtual camera and for tests. In the *calibration fixture* the finger is
+(thread-safe) for a virtual camera and for tests, ``pose()`` the finger's pose as the camera draws
+it. In the *calibration fixture* the finger is
 replaced by Fig. 9's lever: the motor holds a known mass on a lever arm, and known masses sit on
 the load cell.
 
@@ -35,6 +36,7 @@ from .board import ExperimentProfile, SimBoard, SimStats
 from .config import G, SimConfig
 from .errors import SimError
 from .plants import PhysicalState, Plant, make_plant
+from .pose import FingerPose
 
 __all__ = ["RigState", "SimRig"]
 
@@ -49,7 +51,8 @@ class RigState:
         load_force: force on the load cell [N]; motor_torque [N m]; current: true current [A].
         duty: duty in force; seq: next sequence number; connected: the pty exists;
         booting: the board is in its bootloader; experiment_active; fixture: "finger" or
-        "calibration"; plant: the plant's name.
+        "calibration"; plant: the plant's name; shaft_angle: the motor shaft's angle, what the
+        encoder reads [rad] (the FREM plant: theta_1; the structure: the base angle delta).
     """
 
     t: float
@@ -64,6 +67,7 @@ class RigState:
     experiment_active: bool
     fixture: str
     plant: str
+    shaft_angle: float = 0.0
 
 
 class SimRig:
@@ -108,14 +112,7 @@ class SimRig:
         self._theta = np.zeros(self.plant.n)
         self._force = 0.0
         relax = self.config.relaxation_time
-        if relax is None:
-            chain = getattr(self.plant, "chain", None)
-            relax = (
-                float(chain.damping[0] / chain.stiffness[0])
-                if chain is not None and chain.stiffness[0] > 0
-                else 0.0
-            )
-        self._relax = relax
+        self._relax = self.plant.relaxation_time if relax is None else relax
         self.board = SimBoard(self.config, self._physics)
         self._next_unplug: float | None = None
         self._replug_at: float | None = None
@@ -142,7 +139,7 @@ class SimRig:
             self._tau_motor,
             self._tau_motor / cfg.torque_constant,
             self._force,
-            float(self._theta[0]),
+            float(self.plant.shaft_angle),
         )
 
     # -- public API
@@ -154,6 +151,11 @@ class SimRig:
     def now(self) -> float:
         """Rig time [s]."""
         return time.perf_counter() - self._t0
+
+    def pose(self) -> FingerPose:
+        """Thread-safe: the finger's pose at the last physics step (the plant's ``pose()``)."""
+        with self._lock:
+            return self.plant.pose()
 
     def state(self) -> RigState:
         """Thread-safe snapshot of the true rig state."""
@@ -174,6 +176,7 @@ class SimRig:
                 b.experiment_active,
                 self._fixture,
                 self.plant.name,
+                0.0 if calib else float(self.plant.shaft_angle),
             )
 
     @property

@@ -1,16 +1,19 @@
 """The simulated world: the simulated DAQ board on a pty and a virtual camera, in one process.
 
-One FREM plant is the "true finger" of the simulation. The simulated board
+One plant is the "true finger" of the simulation. The simulated board
 (:class:`finray_sim.pty_server.SimRig`) serves its motor current, encoder and load-cell readings
 on a pseudo-terminal in the firmware's protocol, so the driver node cannot tell it from the
 Arduino; the virtual camera (:class:`finray_sim.virtual_camera_node.VirtualCameraNode`) renders
-the same finger at 60 fps from the plant's current joint angles, so the tracker sees what the
-load cell feels. The plant is built from the scene YAML the model node also reads (the true
-finger is the scene's chain, the load cell the scene's plane contact).
+the same finger at 60 fps, so the tracker sees what the load cell feels. The plant is built from
+the scene YAML the model node also reads: ``--plant structure`` (default) is the structural
+finger the scene's ``structure:`` block names (finray_design; the camera draws its walls, ribs
+and markers from ``SimRig.pose``), ``--plant frem`` the scene's own FREM chain against its plane
+contact (the estimator's own model: the camera draws the chain from its joint angles).
 
 The host node ``finray_sim_world`` shows its command-line configuration as read-only parameters
-(``scene``, ``link``, ``rate``, ``experiment``, ``seed``): the rig is built before the node, so
-none of them can change while it runs.  The camera's parameters are the virtual camera node's.
+(``scene``, ``plant``, ``link``, ``rate``, ``experiment``, ``seed``): the rig is built before the
+node, so none of them can change while it runs.  The camera's parameters are the virtual camera
+node's.
 
 Run: ``python -m finray_sim.sim_world --link RUN_DIR/tty --experiment`` (Ctrl-C stops).
 """
@@ -33,7 +36,7 @@ from finray_model.frem.scene import load_scene
 
 from .config import FaultConfig, SimConfig
 from .errors import SimError
-from .plants import FremPlant
+from .plants import FremPlant, Plant, structure_plant_from_scene
 from .pty_server import SimRig
 from .virtual_camera_node import VirtualCameraNode
 
@@ -50,11 +53,20 @@ def build_rig(
     rate_hz: int = 1000,
     seed: int | None = None,
     faults: FaultConfig | None = None,
+    plant: str = "structure",
+    cache_dir: str | Path | None = None,
 ) -> SimRig:
-    """The simulated board, its plant built from ``scene``'s chain and its plane contact.
+    """The simulated board and its plant: ``plant='structure'`` the structure ``scene`` names
+    (its table cached under ``cache_dir``, default finray_sim.structure_cache), ``'frem'`` the
+    scene's chain and its plane contact.
 
     Returns a (not yet started) :class:`~finray_sim.pty_server.SimRig`.
+
+    Raises:
+        SimError: unknown plant, a scene that cannot be read or lacks what the plant needs.
     """
+    if plant not in ("frem", "structure"):
+        raise SimError(f"plant must be 'frem' or 'structure', got {plant!r}")
     try:
         sc = load_scene(scene)
     except (FremError, OSError) as err:
@@ -71,13 +83,20 @@ def build_rig(
     config = SimConfig(
         rate_hz=rate_hz,
         seed=seed,
+        plant=plant,
+        scene=str(scene),
+        cache_dir=None if cache_dir is None else str(cache_dir),
         contact_link=plane.link,
         contact_offset=plane.offset,
         cell_gap=gap,
         faults=faults or FaultConfig(),
     )
-    plant = FremPlant(sc.chain, link=plane.link, offset=plane.offset, gap=gap)
-    return SimRig(config, link=link, plant=plant)
+    finger: Plant = (
+        structure_plant_from_scene(scene, cache_dir=cache_dir)
+        if plant == "structure"
+        else FremPlant(sc.chain, link=plane.link, offset=plane.offset, gap=gap)
+    )
+    return SimRig(config, link=link, plant=finger)
 
 
 def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
@@ -87,6 +106,13 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
         "--scene",
         default="load_cell_test",
         help="scene YAML (path or shipped name) of the true finger",
+    )
+    p.add_argument(
+        "--plant",
+        choices=["structure", "frem"],
+        default="structure",
+        help="the true finger: 'structure' (default), the finray_design structure the scene "
+        "names; 'frem', the scene's own FREM chain (the estimator's model)",
     )
     p.add_argument("--rate", type=int, default=1000, help="DAQ sample rate [Hz]")
     p.add_argument(
@@ -107,6 +133,7 @@ def _host_node(rig: SimRig, args: argparse.Namespace) -> Node:
     host = Node("finray_sim_world")
     shown = {
         "scene": (str(args.scene), "scene of the true finger (--scene)"),
+        "plant": (str(args.plant), "the true finger: structure or frem (--plant)"),
         "link": (str(args.link), "symlink to the simulated board's pty (--link)"),
         "rate": (int(args.rate), "DAQ sample rate [Hz] (--rate)"),
         "experiment": (bool(args.experiment), "the paper's torque programme, repeating"),
@@ -131,7 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     """``sim_world``: serve the rig and run the virtual camera until SIGINT/SIGTERM (exit 0)."""
     args, ros_args = _parse(sys.argv[1:] if argv is None else argv)
     try:
-        rig = build_rig(args.scene, link=args.link, rate_hz=args.rate, seed=args.seed)
+        rig = build_rig(
+            args.scene, link=args.link, rate_hz=args.rate, seed=args.seed, plant=args.plant
+        )
     except SimError as err:
         print(f"sim_world: {err}", file=sys.stderr)
         return 2
@@ -144,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             Parameter("noise_sigma", value=float(args.camera_noise)),
             Parameter("seed", value=int(args.seed or 0)),
         ]
+        if rig.plant.name == "structure":  # the deformed walls, ribs and markers
+            return [VirtualCameraNode(pose_source=rig.pose, parameter_overrides=overrides)]
         return [VirtualCameraNode(lambda: rig.state().theta, parameter_overrides=overrides)]
 
     with rig:

@@ -93,6 +93,7 @@ def read_table(path: Path, key: str) -> StructureTable:
             "polyline_nodes",
             "polyline_starts",
             "widths",
+            "kinds",
             "build_seconds",
         )
         if n not in stored
@@ -119,6 +120,7 @@ def read_table(path: Path, key: str) -> StructureTable:
             arrays["angles"],
             polylines=polylines,
             widths=tuple(float(w) for w in stored["widths"]),
+            kinds=tuple(str(k) for k in stored["kinds"]),
             key=key,
             build_seconds=float(stored["build_seconds"]),
         )
@@ -139,6 +141,7 @@ def write_table(path: Path, table: StructureTable) -> None:
         polyline_nodes=np.concatenate(table.polylines),
         polyline_starts=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
         widths=np.array(table.widths),
+        kinds=np.array(table.kinds),
         build_seconds=np.array(table.build_seconds),
     )
     os.replace(tmp, path)

@@ -85,14 +85,18 @@ class StructureSpec:
             raise SimError(f"{source}: design must be a design name or YAML path, got {name!r}")
         try:
             design = named_design(name, base_dir)
+        except DesignError as err:
+            raise SimError(f"{source}: design: {err}") from None
+        try:  # these messages name the source themselves
             material = Material.from_mapping(
                 data.get("material") or {}, source=f"{source}: material"
             )
             contact = PlateContact.from_mapping(
                 data.get("contact", {"type": "plate"}), source=f"{source}: contact"
             )
+            contact.check_on(design)
         except DesignError as err:
-            raise SimError(f"{source}: {err}") from None
+            raise SimError(str(err)) from None
         return cls(design, name, material, contact)
 
     def to_key_mapping(self) -> dict[str, Any]:
@@ -146,6 +150,7 @@ class StructureTable:
         angles: (S, 8) truth link angles (fit_frem.relative_angles of the markers) [rad].
         polylines: node indices of the drawn members (front wall, back wall, ribs, tip, base).
         widths: drawn width (member thickness) of each polyline [m].
+        kinds: what each polyline is: 'wall' or 'rib'.
         key: the cache key it was built under.
         build_seconds: wall time of its build [s] (0: not known).
     """
@@ -158,6 +163,7 @@ class StructureTable:
     angles: FloatArray
     polylines: tuple[IntArray, ...]
     widths: tuple[float, ...]
+    kinds: tuple[str, ...]
     key: str = ""
     build_seconds: float = 0.0
     _delta_list: list[float] = field(init=False, repr=False)
@@ -186,7 +192,7 @@ class StructureTable:
                 "(delta(tau) is not single-valued; lower delta_max)"
             )
         n = self.nodes.shape[1]
-        if len(self.polylines) != len(self.widths) or any(
+        if len({len(self.polylines), len(self.widths), len(self.kinds)}) != 1 or any(
             p.ndim != 1 or p.size < 2 or p.min() < 0 or p.max() >= n for p in self.polylines
         ):
             raise SimError("structure table: bad polylines")
@@ -217,33 +223,31 @@ class StructureTable:
         return out
 
 
-def member_polylines(mesh: BeamMesh) -> tuple[tuple[IntArray, ...], tuple[float, ...]]:
-    """The members of the beam mesh as node chains, with their thicknesses.
+def member_polylines(
+    mesh: BeamMesh,
+) -> tuple[tuple[IntArray, ...], tuple[float, ...], tuple[str, ...]]:
+    """The members of the beam mesh as node chains, with their thicknesses and kinds.
 
-    The front and back walls are the mesh's chains; the ribs and the tip wall are the paths of
-    the other elements between wall nodes; the base (bottom beam, bonded to the hub) joins the
-    two clamped nodes.
+    In order: the front and back walls (the mesh's chains), the ribs base to tip (the paths of
+    the other elements between the walls), the tip wall (the path between the walls' tip
+    nodes), the base (the bottom beam, bonded to the hub: the two clamped nodes).  Kinds:
+    'wall' or 'rib' (finray_sim.pose).
     """
-    walls = {int(n) for n in mesh.front_chain} | {int(n) for n in mesh.back_chain}
-    wall_edges = {
-        frozenset((int(a), int(b)))
-        for chain in (mesh.front_chain, mesh.back_chain)
-        for a, b in itertools.pairwise(chain)
-    }
+    front, back = mesh.front_chain.tolist(), mesh.back_chain.tolist()
+    walls = set(front) | set(back)
+    wall_edges = {frozenset(e) for chain in (front, back) for e in itertools.pairwise(chain)}
     adjacent: dict[int, list[tuple[int, float]]] = {}
     for (a, b), h in zip(mesh.elements.tolist(), mesh.thickness.tolist(), strict=True):
-        if frozenset((a, b)) in wall_edges:
-            continue
-        adjacent.setdefault(a, []).append((b, h))
-        adjacent.setdefault(b, []).append((a, h))
-    lines: list[IntArray] = [mesh.front_chain.astype(np.int64), mesh.back_chain.astype(np.int64)]
-    front_h = float(mesh.front_thickness)
-    back_edges = [
-        float(h)
+        if frozenset((a, b)) not in wall_edges:
+            adjacent.setdefault(a, []).append((b, h))
+            adjacent.setdefault(b, []).append((a, h))
+    back_set = set(back)
+    back_h = max(
+        h
         for (a, b), h in zip(mesh.elements.tolist(), mesh.thickness.tolist(), strict=True)
-        if frozenset((a, b)) in wall_edges and a in set(mesh.back_chain.tolist())
-    ]
-    widths = [front_h, max(back_edges) if back_edges else front_h]
+        if frozenset((a, b)) in wall_edges and a in back_set
+    )
+    paths: list[tuple[list[int], float]] = []
     seen: set[frozenset[int]] = set()
     for start in sorted(walls):
         for nxt, h in adjacent.get(start, []):
@@ -259,12 +263,22 @@ def member_polylines(mesh: BeamMesh) -> tuple[tuple[IntArray, ...], tuple[float,
                 prev, node = node, step[0]
                 seen.add(frozenset((prev, node)))
             path.append(node)
-            lines.append(np.array(path, dtype=np.int64))
-            widths.append(float(h))
-    base = np.array(mesh.clamped[:2], dtype=np.int64)
-    lines.append(base)
-    widths.append(float(np.min(mesh.thickness)))
-    return tuple(lines), tuple(widths)
+            paths.append((path, float(h)))
+    tip_ends = {front[-1], back[-1]}
+    tips = [p for p in paths if {p[0][0], p[0][-1]} == tip_ends]
+    ribs = sorted(
+        (p for p in paths if p not in tips),
+        key=lambda p: float(mesh.nodes[p[0][0] if p[0][0] in set(front) else p[0][-1], 0]),
+    )
+    members = [(front, float(mesh.front_thickness), "wall"), (back, float(back_h), "wall")]
+    members += [(p, h, "rib") for p, h in ribs]
+    members += [(p, h, "wall") for p, h in tips]
+    members.append((list(mesh.clamped[:2]), float(np.min(mesh.thickness)), "wall"))
+    return (
+        tuple(np.array(m[0], dtype=np.int64) for m in members),
+        tuple(m[1] for m in members),
+        tuple(m[2] for m in members),
+    )
 
 
 def _markers(nodes: FloatArray, mesh: BeamMesh) -> FloatArray:
@@ -315,10 +329,10 @@ def build_table(
     torque = np.array([0.0, *(-r.base_moment for r in path.results)])
     markers = np.stack([_markers(x, mesh) for x in nodes])
     angles = np.stack([relative_angles(m) for m in markers])
-    polylines, widths = member_polylines(mesh)
+    polylines, widths, kinds = member_polylines(mesh)
     seconds = time.perf_counter() - started
     table = StructureTable(
-        deltas, torque, force, nodes, markers, angles, polylines, widths, key, seconds
+        deltas, torque, force, nodes, markers, angles, polylines, widths, kinds, key, seconds
     )
     if table.max_torque < cfg.min_torque:
         raise SimError(

@@ -34,11 +34,13 @@ def test_commanded_duty_comes_back_as_current_force_and_angle(board, harness):
                 settled = s  # > 10 relaxation times after the command
         m = cal.convert_sample(settled)
         torque = 0.5 * config.stall_torque
-        theta, force = plant.solve(torque)
+        _, force = plant.solve(torque)
         assert not settled.flags & (P.FLAG_WATCHDOG_STOP | P.FLAG_INA219_FAULT)
         assert m.current == pytest.approx(torque / config.torque_constant, abs=2e-4)
         assert m.load_cell_force == pytest.approx(force, rel=0.01, abs=1e-3)
-        assert m.encoder_angle == pytest.approx(theta[0], abs=2 * math.pi / cal.counts_per_rev)
+        assert m.encoder_angle == pytest.approx(
+            plant.shaft_angle, abs=2 * math.pi / cal.counts_per_rev
+        )
         assert world.failures == 0
     finally:
         world.stop()

@@ -24,3 +24,10 @@ experiment:
   sample_rate: 1000                     # DAQ rate [Hz]
   bandwidth: 0.05                       # [Hz]: input time scale 3.2 s (ramps of several seconds)
   contact_stiffness: 1.0e5              # load cell and its mount [N/m] (dynamic models only)
+# The finger this FREM models (finray_design; finray_sim's structural plant solves it): the
+# paper's optimum in TPU at the fast model's calibrated modulus (docs/design_study.md), pressed on
+# the load cell's flat face at the same point (a frictionless plate fixed in the world).
+structure:
+  design: paper_optimum
+  material: {youngs_modulus: 54.8e+6}   # (YAML 1.1 floats need the exponent sign)
+  contact: {type: plate, x: 0.048}

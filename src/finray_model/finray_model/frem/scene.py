@@ -40,6 +40,12 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
       contact_stiffness: 1.0e5       # [N/m] penalty stiffness of the contacts in the dynamic models
       layouts: [paper, hencky]       # chain.rod without num_elements: layouts the builder may use
       max_elements: 64               # chain.rod without num_elements: largest N the builder may use
+    structure:                       # optional: the finger this FREM models (finray_design; read
+      design: paper_optimum          #   by finray_sim's structural plant, opaque here: a mapping)
+      material: {youngs_modulus: 54.8e6}
+      contact: {type: plate, x: 0.048}
+    fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
+                                     #   (a file name, relative to the scene's directory)
 
 A ``chain.rod`` chain knows its layout (``Scene.layout``) and how much of the motor torque reaches
 joint 1 (``Scene.motor_gain``: the paper layout lumps a compliant base in series with the first
@@ -176,6 +182,17 @@ class Scene:
     motor_gain: float = 1.0
     experiment: Experiment | None = None
     spec: Mapping | None = None
+    structure: Mapping[str, Any] | None = None
+    fitted: str | None = None
+
+    def fitted_path(self) -> Path | None:
+        """The file ``fitted`` names (relative to the scene's directory), or None."""
+        if self.fitted is None:
+            return None
+        path = Path(self.fitted)
+        if self.source is not None and not path.is_absolute():
+            path = self.source.parent / path
+        return path
 
     def problem(self) -> StaticProblem:
         """The packed static problem (build once, solve many times)."""
@@ -375,6 +392,8 @@ def scene_from_mapping(
         "solver",
         "reference",
         "experiment",
+        "structure",
+        "fitted",
     }
     unknown = set(data) - known
     if unknown:
@@ -387,6 +406,17 @@ def scene_from_mapping(
         if "experiment" in data
         else None
     )
+    structure = data.get("structure")
+    if structure is not None and (
+        not isinstance(structure, Mapping) or not all(isinstance(k, str) for k in structure)
+    ):
+        raise SceneError(
+            f"{where}: structure must be a mapping (design, material, contact), got "
+            f"{type(structure).__name__}"
+        )
+    fitted = data.get("fitted")
+    if fitted is not None and (not isinstance(fitted, str) or not fitted.strip()):
+        raise SceneError(f"{where}: fitted must be a file name, got {fitted!r}")
     loads, contacts = [], []
     try:
         for i, d in enumerate(data.get("loads") or []):
@@ -427,6 +457,8 @@ def scene_from_mapping(
         gain,
         experiment,
         data,
+        dict(structure) if structure is not None else None,
+        fitted,
     )
     scene.problem()  # validate every option and load against the chain now
     return scene

@@ -31,7 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-world", dest="world", action="store_false", help="no plant: sensors stay as set"
     )
     p.add_argument(
-        "--plant", choices=["auto", "frem", "linear"], default="auto", help="finger plant"
+        "--plant",
+        choices=["auto", "frem", "structure"],
+        default="auto",
+        help="finger plant ('auto': the structure)",
     )
     p.add_argument("--boot-ms", type=int, default=300, help="bootloader time after each reset [ms]")
     p.add_argument(

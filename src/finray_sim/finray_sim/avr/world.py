@@ -39,7 +39,8 @@ class AvrWorld:
     Args:
         harness: the running harness.
         config: a ``SimConfig`` (motor, INA219, load cell, encoder constants).
-        plant: an object with ``solve(torque) -> (theta, force)`` and ``n``.
+        plant: a :class:`finray_sim.plants.Plant` (``solve``, ``n``, ``shaft_angle``,
+            ``relaxation_time``).
         period: wall-clock period of the update loop [s].
     """
 
@@ -50,15 +51,8 @@ class AvrWorld:
         self.config = config
         self.plant = plant
         self.period = period
-        chain = getattr(plant, "chain", None)
         relax = config.relaxation_time
-        if relax is None:
-            relax = (
-                float(chain.damping[0] / chain.stiffness[0])
-                if chain is not None and chain.stiffness[0] > 0
-                else 0.0
-            )
-        self._relax = float(relax)
+        self._relax = float(plant.relaxation_time if relax is None else relax)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -101,7 +95,7 @@ class AvrWorld:
         h.set_bus_mv(1000 * (cfg.supply_voltage - cfg.supply_resistance * abs(current)))
         raw = cfg.load_cell_offset + force / cfg.load_cell_scale
         h.set_load(min(max(round(raw), -(1 << 23)), (1 << 23) - 1))
-        h.set_encoder(round(float(theta[0]) * cfg.counts_per_rev / (2 * math.pi)))
+        h.set_encoder(round(float(self.plant.shaft_angle) * cfg.counts_per_rev / (2 * math.pi)))
         state = WorldState(
             now / F_CPU, np.asarray(theta, dtype=float), float(force), self._tau_motor, duty
         )
