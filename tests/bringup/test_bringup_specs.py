@@ -166,3 +166,17 @@ def _scene_without_fitted(d: Path) -> Path:
     spec.pop("fitted", None)
     (d / "plain.yaml").write_text(yaml.safe_dump(spec))
     return d / "plain.yaml"
+
+
+def test_plant_choice_reaches_the_simulated_rigs(tmp_path):
+    from finray_bringup.bringup import build_parser
+
+    assert build_parser().parse_args([]).plant == "structure"  # the independent finger
+    assert build_parser().parse_args(["--plant", "frem"]).plant == "frem"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--plant", "rigid"])
+    for plant in ("structure", "frem"):
+        world = suite_specs(SuiteOptions(camera="none", plant=plant), tmp_path)[-1]
+        assert world.name == "sim_world" and _arg_after(world.argv, "--plant") == plant
+        avr = suite_specs(SuiteOptions(rig="avr", camera="none", plant=plant), tmp_path)[-1]
+        assert avr.name == "avr_rig" and _arg_after(avr.argv, "--plant") == plant

@@ -188,7 +188,7 @@ def test_fitted_source_needs_a_fitted_file(tmp_path):
     with pytest.raises(FremSourceError, match="unknown FREM source 'both'"):
         load_frem_source(base, "both")
     scene = load_scene(base)
-    assert scene.fitted == "stiff.yaml" and scene.fitted_path == tmp_path / "stiff.yaml"
+    assert scene.fitted == "stiff.yaml" and scene.fitted_path() == tmp_path / "stiff.yaml"
     assert scene.structure == {"design": "paper_optimum"}
 
 
@@ -206,7 +206,7 @@ def test_fitted_source_loads_the_fitted_chain(tmp_path):
 
 @pytest.mark.parametrize(
     "key, value, why",
-    [("fitted", 3, "fitted must be a scene file name"), ("structure", "x", "must be a mapping")],
+    [("fitted", 3, "fitted must be a file name"), ("structure", "x", "must be a mapping")],
 )
 def test_bad_structure_and_fitted_keys(tmp_path, key, value, why):
     from finray_model.frem.errors import SceneError

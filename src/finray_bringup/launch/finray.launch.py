@@ -49,7 +49,7 @@ def _nodes(context):
     actions = [LogInfo(msg=f"finray: run directory {run_dir}")]
     if rig == "sim":
         port = os.path.join(run_dir, "tty")
-        world = ["--link", port, "--scene", scene, "--experiment"]
+        world = ["--link", port, "--scene", scene, "--plant", get("plant"), "--experiment"]
         if camera != "virtual":
             world.append("--no-camera")
         actions.append(node("finray_sim", "sim_world", arguments=world))
@@ -114,6 +114,11 @@ def generate_launch_description():
                 default_value="scene",
                 description="the model's FREM parameters: scene (as written) or fitted (the "
                 "scene's fitted: file, fitted from its structure)",
+            ),
+            DeclareLaunchArgument(
+                "plant",
+                default_value="structure",
+                description="simulated rig's true finger: structure or frem",
             ),
             DeclareLaunchArgument(
                 "camera",

@@ -118,7 +118,7 @@ def load_frem_source(scene: str | Path | Scene, source: str = "scene") -> FremSo
         base = load_scene(base_path)
     if source == "scene":
         return FremSource("scene", base, base, base_path)
-    fitted = base.fitted_path
+    fitted = base.fitted_path()
     if fitted is None:
         raise FremSourceError(
             f"scene {base.name} ({base_path}) names no fitted FREM (no 'fitted:' key): FREM "

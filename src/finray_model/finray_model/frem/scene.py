@@ -27,12 +27,6 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
     solver: {rtol: 1e-10, atol: 1e-12, gap_tol: 1e-12, max_iter: 100, max_step: 0.5,
              continuation: auto, branch: follow}
     reference: {...}                 # optional continuum reference (frem.elastica) for this scene
-    structure:                       # optional: the finger this FREM models, an opaque mapping
-      design: paper_optimum          #   (read by finray_sim; finray_model never imports
-      material: {youngs_modulus: 54.8e6}   #   finray_design)
-      contact: {type: plate, x: 0.048}
-    fitted: load_cell_test_fitted.yaml   # optional: the FREM scene fitted from that structure
-                                     #   (a file name in the same directory; Scene.fitted_path)
     experiment:                      # optional: what the live model node must serve
     (finray_model.live)
       inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all
@@ -46,6 +40,12 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
       contact_stiffness: 1.0e5       # [N/m] penalty stiffness of the contacts in the dynamic models
       layouts: [paper, hencky]       # chain.rod without num_elements: layouts the builder may use
       max_elements: 64               # chain.rod without num_elements: largest N the builder may use
+    structure:                       # optional: the finger this FREM models (finray_design; read
+      design: paper_optimum          #   by finray_sim's structural plant, opaque here: a mapping)
+      material: {youngs_modulus: 54.8e6}
+      contact: {type: plate, x: 0.048}
+    fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
+                                     #   (a file name, relative to the scene's directory)
 
 A ``chain.rod`` chain knows its layout (``Scene.layout``) and how much of the motor torque reaches
 joint 1 (``Scene.motor_gain``: the paper layout lumps a compliant base in series with the first
@@ -185,10 +185,8 @@ class Scene:
     structure: Mapping[str, Any] | None = None
     fitted: str | None = None
 
-    @property
     def fitted_path(self) -> Path | None:
-        """The file of the FREM scene fitted from this scene's structure (``fitted:``, beside
-        this scene's file), None when the scene names none."""
+        """The file ``fitted`` names (relative to the scene's directory), or None."""
         if self.fitted is None:
             return None
         path = Path(self.fitted)
@@ -408,6 +406,17 @@ def scene_from_mapping(
         if "experiment" in data
         else None
     )
+    structure = data.get("structure")
+    if structure is not None and (
+        not isinstance(structure, Mapping) or not all(isinstance(k, str) for k in structure)
+    ):
+        raise SceneError(
+            f"{where}: structure must be a mapping (design, material, contact), got "
+            f"{type(structure).__name__}"
+        )
+    fitted = data.get("fitted")
+    if fitted is not None and (not isinstance(fitted, str) or not fitted.strip()):
+        raise SceneError(f"{where}: fitted must be a file name, got {fitted!r}")
     loads, contacts = [], []
     try:
         for i, d in enumerate(data.get("loads") or []):
@@ -433,12 +442,6 @@ def scene_from_mapping(
         sopts["continuation"] = {"true": True, "false": False, "always": True, "never": False}.get(
             sopts["continuation"].lower(), sopts["continuation"]
         )
-    structure = data.get("structure")
-    if structure is not None and not isinstance(structure, Mapping):
-        raise SceneError(f"{where}: structure must be a mapping, got {structure!r}")
-    fitted = data.get("fitted")
-    if fitted is not None and (not isinstance(fitted, str) or not fitted.strip()):
-        raise SceneError(f"{where}: fitted must be a scene file name, got {fitted!r}")
     scene = Scene(
         str(data.get("name", source.stem if source else "scene")),
         chain,
@@ -454,7 +457,7 @@ def scene_from_mapping(
         gain,
         experiment,
         data,
-        None if structure is None else dict(structure),
+        dict(structure) if structure is not None else None,
         fitted,
     )
     scene.problem()  # validate every option and load against the chain now
