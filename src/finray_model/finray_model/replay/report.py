@@ -390,9 +390,18 @@ def _model_form_section(res: ReplayResult, mf: ModelForm | None) -> list[str]:
         return [*L, "No truth stream (tracker or load cell) in the bag: no model-form error.", ""]
     truth = _truth_label(res)
     scenes = res.options.get("frem_scenes", {})
+    tracker = (
+        f"what the tracker measured from the finger's markers ({mf.truth_frames} frames)"
+        if mf.truth_frames
+        else "no tracker angles (none in the bag at the hold)"
+    )
+    cell = (
+        f"the load cell ({mf.truth_readings} readings)"
+        if mf.truth_readings
+        else "no load cell (none in the bag at the hold)"
+    )
     L += [
-        f"Truth = what the tracker measured from the finger's markers ({mf.truth_frames} frames) "
-        f"and the load cell ({mf.truth_readings} readings), means over {mf.window}.  Each FREM "
+        f"Truth = {tracker} and {cell}, means over {mf.window}.  Each FREM "
         "row is that FREM's sensorless prediction from the motor torque alone (the run named "
         "below), so FREM − truth is the model's form and parameter error (plus sensor noise).  "
         "Error = 100 |FREM − truth| / |truth| (— where |truth| < 1 mrad); "
