@@ -30,6 +30,17 @@ from finray_model.frem.statics import StaticProblem  # noqa: E402
 SCALE = 1.5
 
 
+def _node(*params: str) -> list[str]:
+    """The model node's command line with ``-p NAME:=VALUE`` for each of ``params``."""
+    return [
+        sys.executable,
+        "-m",
+        "finray_model.model_node",
+        "--ros-args",
+        *(arg for param in params for arg in ("-p", param)),
+    ]
+
+
 def _scenes(d):
     spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
     (d / "base.yaml").write_text(yaml.safe_dump(dict(spec, fitted="stiff.yaml")))
@@ -51,18 +62,7 @@ def test_fitted_source_estimates_with_the_fitted_chain_and_says_so(ros_env, tmp_
     try:
         with log_path.open("w") as log:
             proc = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "finray_model.model_node",
-                    "--ros-args",
-                    "-p",
-                    f"scene:={base}",
-                    "-p",
-                    "frem_source:=fitted",
-                    "-p",
-                    "diagnostics_period:=0.5",
-                ],
+                _node(f"scene:={base}", "frem_source:=fitted", "diagnostics_period:=0.5"),
                 env=ros_env,
                 stdout=log,
                 stderr=subprocess.STDOUT,
@@ -112,16 +112,7 @@ def test_fitted_source_estimates_with_the_fitted_chain_and_says_so(ros_env, tmp_
 def test_fitted_source_without_a_fitted_file_exits_with_one_line(ros_env, tmp_path):
     _, _, plain = _scenes(tmp_path)
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "finray_model.model_node",
-            "--ros-args",
-            "-p",
-            f"scene:={plain}",
-            "-p",
-            "frem_source:=fitted",
-        ],
+        _node(f"scene:={plain}", "frem_source:=fitted"),
         env=ros_env,
         capture_output=True,
         text=True,
