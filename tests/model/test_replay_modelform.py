@@ -23,7 +23,7 @@ from finray_model.frem.scene import SCENE_DIR, load_scene
 from finray_model.frem.statics import StaticProblem
 from finray_model.frem_source import FremSourceError, available_sources, load_frem_source
 from finray_model.replay import analysis as A
-from finray_model.replay.modelform import merge_results, model_form
+from finray_model.replay.modelform import ModelFormRow, merge_results, model_form
 from finray_model.replay.report import MODEL_FORM_HEADING, summary_dict, write_report
 from finray_model.replay.synthetic import write_synthetic_bag
 
@@ -244,3 +244,42 @@ def test_a_scene_source_off_the_parabolic_law_is_named_by_its_scene(tmp_path):
         res = A.replay(bag, load_scene(tmp_path / "u.yaml"), fused=False)
     (row,) = model_form(res).rows
     assert row.label == "FREM (scene uniform)" and truth.theta.shape[1] == 8
+
+
+def _row(angles, force: float, truth, truth_force: float) -> ModelFormRow:
+    angles, truth = np.asarray(angles, dtype=float), np.asarray(truth, dtype=float)
+    err = np.abs(angles - truth)
+    return ModelFormRow(
+        "scene",
+        "FREM (parabolic law)",
+        "quasi_static/sensorless",
+        angles,
+        err,
+        100 * err / np.abs(truth),
+        100 * err / np.abs(truth).max(),
+        force,
+        100 * abs(force - truth_force) / truth_force,
+        10,
+        10,
+    )
+
+
+def test_findings_name_the_links_the_way_they_bend_and_the_force():
+    """The sentences from hand-made rows: a curled distal tail, links bent the other way, the
+    force; and a FREM within the limits."""
+    from finray_model.replay.modelform import _findings
+
+    truth = np.array([0.45, -0.49, -0.06, 0.10, 0.43, 0.42, 0.17, 0.13])
+    frem = np.array([0.34, -0.21, -0.22, -0.20, -0.11, 0.0, 0.0, 0.0])
+    (bad,) = _findings(truth, 14.5, 0.49, [_row(frem, 4.08, truth, 14.5)], 0.05)
+    assert bad.startswith("FREM (parabolic law) cannot follow the truth: at links 1, 2, 3, 4,")
+    assert "the structure bends links 6, 7 and 8 (+0.42, +0.17, +0.13 rad)" in bad
+    assert "the distal links curl (the Fin Ray effect)" in bad
+    assert "at links 4 and 5 it bends the other way (link 4: truth +0.1, FREM -0.2 rad;" in bad
+    assert "its contact force 4.08 N is 71.9 % off the load cell's 14.5 N" in bad
+    close = truth * 1.01  # the largest error: 1 % of the largest truth angle (link 2)
+    (good,) = _findings(truth, 14.5, 0.49, [_row(close, 14.6, truth, 14.5)], 0.05)
+    assert good == (
+        "FREM (parabolic law) follows the truth: every link angle within 1 % of the largest "
+        "truth angle (limit 5 %) and its contact force within 0.69 %."
+    )

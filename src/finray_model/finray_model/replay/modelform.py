@@ -274,9 +274,32 @@ def _findings(
             ]
             if still:
                 ang = ", ".join(f"{truth[j]:+.3g}" for j in still)
+                tail = still == list(range(still[0], truth.size))  # the distal links, to the tip
                 parts.append(
-                    f"the structure bends {_links(still)} ({ang} rad: the distal links curl "
-                    "with the Fin Ray effect) while the chain keeps them (nearly) at rest"
+                    f"the structure bends {_links(still)} ({ang} rad) while the chain keeps "
+                    "them (nearly) at rest"
+                    + (
+                        ": the distal links curl (the Fin Ray effect), which a chain loaded only "
+                        "up to its contact link cannot show"
+                        if tail
+                        else ""
+                    )
+                )
+            # links bent the other way round (both clearly bent, opposite signs)
+            wrong = [
+                int(j)
+                for j in bad
+                if min(abs(truth[j]), abs(row.angles[j])) > threshold * max_truth
+                and truth[j] * row.angles[j] < 0
+            ]
+            if wrong:
+                parts.append(
+                    f"at {_links(wrong)} it bends the other way ("
+                    + "; ".join(
+                        f"link {j + 1}: truth {truth[j]:+.3g}, FREM {row.angles[j]:+.3g} rad"
+                        for j in wrong
+                    )
+                    + ")"
                 )
         if math.isfinite(row.force_error_pct) and row.force_error_pct > limit:
             parts.append(
