@@ -188,7 +188,7 @@ def test_fitted_source_needs_a_fitted_file(tmp_path):
     with pytest.raises(FremSourceError, match="unknown FREM source 'both'"):
         load_frem_source(base, "both")
     scene = load_scene(base)
-    assert scene.fitted == "stiff.yaml" and scene.fitted_path() == tmp_path / "stiff.yaml"
+    assert scene.fitted == "stiff.yaml"
     assert scene.structure == {"design": "paper_optimum"}
 
 

@@ -118,12 +118,14 @@ def load_frem_source(scene: str | Path | Scene, source: str = "scene") -> FremSo
         base = load_scene(base_path)
     if source == "scene":
         return FremSource("scene", base, base, base_path)
-    fitted = base.fitted_path()
-    if fitted is None:
+    if base.fitted is None:
         raise FremSourceError(
             f"scene {base.name} ({base_path}) names no fitted FREM (no 'fitted:' key): FREM "
             "source 'fitted' needs the scene fitted from its structure (finray-design fit-frem)"
         )
+    fitted = Path(base.fitted)  # a file name beside the scene file (docs/replay.md)
+    if not fitted.is_absolute():
+        fitted = base_path.parent / fitted
     if not fitted.is_file():
         raise FremSourceError(
             f"scene {base.name} ({base_path}) names the fitted FREM {base.fitted!r}, but "
