@@ -1,13 +1,13 @@
-"""A virtual camera that renders the finger from joint angles (for tests, benchmarks and the
-simulated rig).
+"""A virtual camera that renders the finger (for tests, benchmarks and the simulated rig).
 
-The scene lies in the finger plane (``finray_base``): a textured background, the finger's
-links as a light polyline on the finger's links (the marker layout's finray_tracker.geometry),
-the motor hub at joint 1 and the markers of a :class:`~finray_tracker.angles.MarkerLayout`
-(coloured dots or
-ArUco tags).  Plane points go to the image through the plane homography and the camera's lens
+The scene lies in the finger plane (``finray_base``): a textured background, the finger's body
+-- a :class:`~finray_sim.pose.FingerPose`: the FREM chain's links (:meth:`VirtualCamera.chain_pose`
+of joint angles, on the marker layout's finray_tracker.geometry) or the structure's walls (light)
+and ribs (slightly darker) -- the motor hub, and on top the markers of a
+:class:`~finray_tracker.angles.MarkerLayout` (coloured dots or ArUco tags) where the pose puts
+them.  Plane points go to the image through the plane homography and the camera's lens
 distortion (:mod:`finray_tracker.camera`), so the tracker sees what a real calibrated camera
-would.
+would; long segments are split before projecting so the distortion bends them.
 
 Ground truth has to be better than the tracker's 0.1 px: dots are composited with their pixel
 coverage from the signed distance to their projected edge (centroid within 0.01 px), ArUco tags
@@ -22,7 +22,6 @@ See src/finray_sim/README.md.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -34,6 +33,7 @@ from finray_tracker.angles import MarkerLayout, default_config_dir
 from finray_tracker.camera import CameraModel, PlaneHomography
 
 from .errors import SimError
+from .pose import FingerPose
 
 __all__ = ["Occluder", "RenderOptions", "VirtualCamera", "default_virtual_calibration"]
 
@@ -49,7 +49,7 @@ class Occluder:
 
 @dataclass(frozen=True)
 class RenderOptions:
-    """Degradations applied by :meth:`VirtualCamera.render`.
+    """Degradations applied by :meth:`VirtualCamera.render_pose` (and ``render``).
 
     Attributes:
         noise_sigma: Gaussian sensor noise, grey levels (0..255 scale).
@@ -78,6 +78,19 @@ class RenderOptions:
     seed: int = 0
 
 
+#: BGR shades of the finger's polylines by kind (finray_sim.pose.POLYLINE_KINDS): light walls and
+#: links, slightly darker ribs.
+BODY_COLOURS: dict[str, tuple[float, float, float]] = {
+    "wall": (205.0, 210.0, 212.0),
+    "link": (205.0, 210.0, 212.0),
+    "rib": (168.0, 175.0, 180.0),
+}
+HUB_COLOUR = (50.0, 50.0, 55.0)
+HUB_RADIUS = 0.008  # [m]
+#: sub-pixel bits of the OpenCV drawing calls (coordinates in 1/16 px)
+_SHIFT = 4
+
+
 def default_virtual_calibration() -> tuple[CameraModel, PlaneHomography]:
     """The shipped virtual-camera calibration: ``config/camera_virtual.yaml`` and
     ``config/homography_virtual.yaml`` (640 x 480, slightly tilted view, mild barrel distortion)."""
@@ -94,15 +107,19 @@ def _hue_bgr(hue: float, sat: int = 230, val: int = 210) -> tuple[float, float, 
 
 
 class VirtualCamera:
-    """Renders the finger as a calibrated camera would see it.
+    """Renders the finger as a calibrated camera would see it: :meth:`render_pose` draws a
+    :class:`~finray_sim.pose.FingerPose`, :meth:`render` the FREM chain at joint angles.
 
     Args:
         layout: marker layout (defines the chain geometry and the markers).
         camera: camera model (size, K, D); default :func:`default_virtual_calibration`.
         homography: image -> plane homography; default :func:`default_virtual_calibration`.
         marker_hue: OpenCV hue (0..180) of dot markers (default green, 60).
-        finger_width: drawn width of the finger's beam [m].
+        finger_width: drawn width of the FREM chain's beam (:meth:`chain_pose`) [m].
         background_seed: seed of the background texture.
+        max_segment: longer polyline segments are split into equal parts no longer than this
+            before projecting, so the lens distortion bends them [m] (the FREM chain is drawn
+            with every link in 5 parts, at most 5.8 mm for the paper finger's 29 mm tip link).
     """
 
     def __init__(
@@ -114,7 +131,10 @@ class VirtualCamera:
         marker_hue: float = 60.0,
         finger_width: float = 0.006,
         background_seed: int = 1,
+        max_segment: float = 0.006,
     ) -> None:
+        if not (np.isfinite(max_segment) and max_segment > 0):
+            raise SimError(f"max_segment must be > 0, got {max_segment}")
         self.layout = layout or MarkerLayout.default()
         if camera is None or homography is None:
             cam0, hom0 = default_virtual_calibration()
@@ -124,6 +144,7 @@ class VirtualCamera:
         self.homography = homography
         self.marker_colour = _hue_bgr(marker_hue)
         self.finger_width = float(finger_width)
+        self.max_segment = float(max_segment)
         self._background = self._make_background(background_seed)
         if self.layout.kind == "aruco":
             from finray_tracker.detect import _aruco_dictionary
@@ -162,26 +183,74 @@ class VirtualCamera:
         img = base[None, None, :] + 10.0 * tex[..., None]
         yy = np.linspace(-1, 1, h, dtype=np.float32)[:, None, None]
         img = img + 8.0 * yy
-        return img.astype(np.float32)
+        background: np.ndarray = img.astype(np.float32)
+        return background
 
     def render(
         self, theta: Any, options: RenderOptions | None = None, *, frame_index: int = 0
     ) -> np.ndarray:
-        """Render the finger at joint angles ``theta`` (N,) as a uint8 BGR image (H, W, 3)."""
-        opt = options or RenderOptions()
+        """Render the FREM chain at joint angles ``theta`` (N,) as a uint8 BGR image (H, W, 3):
+        ``render_pose(chain_pose(theta), options, frame_index=frame_index)``."""
+        return self.render_pose(self.chain_pose(theta), options, frame_index=frame_index)
+
+    def chain_pose(self, theta: Any) -> FingerPose:
+        """The pose of the layout's chain at joint angles ``theta`` (N,): one polyline through
+        the joints (every link in 5 parts) of width ``finger_width``, the hub on joint 1 with
+        link 1 drawn again over it, the layout's markers (and tag corners)."""
         theta = np.asarray(theta, dtype=float)
         if theta.shape != (self.layout.chain.n,):
             raise SimError(f"theta must have shape ({self.layout.chain.n},), got {theta.shape}")
+        joints = self.layout.chain.joint_positions(theta)
+        t = np.linspace(0.0, 1.0, 6)[:-1, None]
+        links = joints[:-1, None, :] + t[None] * np.diff(joints, axis=0)[:, None, :]
+        line = np.concatenate((links.reshape(-1, 2), joints[-1:]))
+        corners = (
+            self.layout.point_positions(theta).reshape(-1, 4, 2)
+            if self.layout.kind == "aruco"
+            else None
+        )
+        return FingerPose(
+            polylines=(line, line[:6]),
+            widths=(self.finger_width, self.finger_width),
+            markers=self.layout.positions(theta),
+            hub=joints[0].copy(),
+            kinds=("link", "link"),
+            hub_layer=1,
+            marker_corners=corners,
+        )
+
+    def render_pose(
+        self, pose: FingerPose, options: RenderOptions | None = None, *, frame_index: int = 0
+    ) -> np.ndarray:
+        """Render the finger in ``pose`` as a uint8 BGR image (H, W, 3).
+
+        The body's polylines (and the hub between them, ``pose.hub_layer``), then the markers
+        over them, then stray blobs, occluders and the image degradations of ``options``.
+
+        Raises:
+            SimError: the pose has another number of markers than the layout, or the layout is
+                ArUco and the pose gives no tag corners (a structure's pose has only centres).
+        """
+        opt = options or RenderOptions()
+        if pose.markers.shape[0] != self.layout.n_markers:
+            raise SimError(
+                f"the pose has {pose.markers.shape[0]} markers, the marker layout "
+                f"{self.layout.n_markers}"
+            )
+        if self.layout.kind == "aruco" and pose.marker_corners is None:
+            raise SimError(
+                "an ArUco layout needs the tags' corners (their orientation); this pose gives "
+                "only marker centres: use a dot layout"
+            )
         img = self._background.copy()
-        self._draw_finger(img, theta)
-        if self.layout.kind == "dot":
-            centres = self.layout.positions(theta)
+        self._draw_body(img, pose)
+        if pose.marker_corners is None or self.layout.kind == "dot":
             r = self.layout.marker_size / 2.0
-            for k, c in enumerate(centres):
+            for k, c in enumerate(pose.markers):
                 if k not in opt.hide_markers:
                     self._draw_disc(img, c, r, self.marker_colour)
         else:
-            self._draw_tags(img, theta, opt.hide_markers)
+            self._draw_tags(img, pose.marker_corners, opt.hide_markers)
         sr = opt.stray_radius if opt.stray_radius is not None else self.layout.marker_size / 2.0
         for c in opt.stray_blobs:
             self._draw_disc(img, np.asarray(c, float), sr, self.marker_colour)
@@ -209,37 +278,47 @@ class VirtualCamera:
         np.maximum(img, 0.0, out=img)
         return cv2.convertScaleAbs(img)  # rounds and saturates to uint8
 
-    def _draw_finger(self, img: np.ndarray, theta: np.ndarray) -> None:
-        chain = self.layout.chain
-        joints = chain.joint_positions(theta)
-        # dense polyline so the lens distortion bends it like the real beam
-        pts = []
-        for a, b in itertools.pairwise(joints):
-            t = np.linspace(0.0, 1.0, 6)[:-1, None]
-            pts.append(a + t * (b - a))
-        pts.append(joints[-1:])
-        uv = self.project(np.concatenate(pts))
-        scale = float(
-            np.mean(
-                1.0 / self.homography.metres_per_pixel(self.homography.plane_to_image(joints[:1]))
-            )
-        )
-        width = max(1, round(self.finger_width * scale))
-        shift = 4
-        poly = np.round(uv * (1 << shift)).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(img, [poly], False, (205.0, 210.0, 212.0), width, cv2.LINE_AA, shift)
-        # motor hub (dark) under the base, drawn before the markers
-        hub = self.project(joints[:1])[0]
+    def _densify(self, line: np.ndarray) -> np.ndarray:
+        """``line`` with every segment longer than ``max_segment`` split into equal parts (the
+        other points kept exactly)."""
+        d = np.diff(line, axis=0)
+        parts = np.maximum(1, np.ceil(np.hypot(d[:, 0], d[:, 1]) / self.max_segment)).astype(int)
+        if np.all(parts == 1):
+            return line
+        seg = np.repeat(np.arange(d.shape[0]), parts)
+        step = np.arange(seg.size) - np.repeat(np.cumsum(parts) - parts, parts)
+        pts = line[seg] + (step / parts[seg])[:, None] * d[seg]
+        return np.concatenate((pts, line[-1:]))
+
+    def _draw_body(self, img: np.ndarray, pose: FingerPose) -> None:
+        """The pose's polylines (anti-aliased, widths at the hub's image scale) and the hub."""
+        lines = [self._densify(p) for p in pose.polylines]
+        uv = self.project(np.concatenate(lines))  # one projection for the whole body
+        ends = np.cumsum([len(p) for p in lines])[:-1]
+        hub_image = self.homography.plane_to_image(pose.hub.reshape(1, 2))
+        scale = float(np.mean(1.0 / self.homography.metres_per_pixel(hub_image)))
+        fixed = np.round(uv * (1 << _SHIFT)).astype(np.int32)
+        polys = [p.reshape(-1, 1, 2) for p in np.split(fixed, ends)]
+
+        def draw(k: int) -> None:
+            width = max(1, round(pose.widths[k] * scale))
+            colour = BODY_COLOURS[pose.polyline_kinds[k]]
+            cv2.polylines(img, [polys[k]], False, colour, width, cv2.LINE_AA, _SHIFT)
+
+        for k in range(pose.hub_layer):
+            draw(k)
+        hub = self.project(pose.hub.reshape(1, 2))[0]
         cv2.circle(
             img,
-            tuple(int(v) for v in np.round(hub * (1 << shift))),
-            round(0.008 * scale * (1 << shift)),
-            (50.0, 50.0, 55.0),
+            tuple(int(v) for v in np.round(hub * (1 << _SHIFT))),
+            round(HUB_RADIUS * scale * (1 << _SHIFT)),
+            HUB_COLOUR,
             -1,
             cv2.LINE_AA,
-            shift,
+            _SHIFT,
         )
-        cv2.polylines(img, [poly[:6]], False, (205.0, 210.0, 212.0), width, cv2.LINE_AA, shift)
+        for k in range(pose.hub_layer, len(polys)):
+            draw(k)
 
     def _draw_disc(
         self, img: np.ndarray, centre: np.ndarray, radius: float, colour: Sequence[float]
@@ -290,8 +369,8 @@ class VirtualCamera:
             self._tag_textures[aruco_id] = tex
         return tex
 
-    def _draw_tags(self, img: np.ndarray, theta: np.ndarray, hide: Sequence[int]) -> None:
-        corners_plane = self.layout.point_positions(theta).reshape(-1, 4, 2)
+    def _draw_tags(self, img: np.ndarray, corners_plane: np.ndarray, hide: Sequence[int]) -> None:
+        """The layout's ArUco tags with plane corners (M, 4, 2) (TL, TR, BR, BL)."""
         h, w = img.shape[:2]
         S = 4
         for k, (spec, cp) in enumerate(zip(self.layout.markers, corners_plane, strict=False)):

@@ -2,10 +2,11 @@
 
 :class:`VirtualCameraNode` publishes ``/finray/camera/image_raw`` (sensor_msgs/Image) and
 ``/finray/camera/camera_info`` (same stamp) at ``rate`` Hz with ``qos_profile_sensor_data``.
-The joint angles of each frame come from a callable given to the constructor -- the bring-up
-runs it in the simulated rig's process with ``angles_source=lambda: rig.state().joint_angles``
--- or, without one, from :func:`scripted_motion` (the standalone ``main``).  Rendering is done
-by :class:`finray_sim.virtual_camera.VirtualCamera`.
+What each frame shows comes from a callable given to the constructor: a finger pose
+(``pose_source``, e.g. the structural plant's deformed walls and ribs, ``rig.pose``) or the FREM
+chain's joint angles (``angles_source``, e.g. ``lambda: rig.state().theta``); without either,
+from :func:`scripted_motion` (the standalone ``main``).  Rendering is done by
+:class:`finray_sim.virtual_camera.VirtualCamera`.
 
 See src/finray_sim/README.md.
 """
@@ -30,6 +31,7 @@ from finray_tracker.camera import CameraModel, PlaneHomography
 from finray_tracker.image_msg import array_to_image_fields, from_bgr8
 
 from .errors import SimError
+from .pose import FingerPose
 from .virtual_camera import RenderOptions, VirtualCamera
 
 __all__ = ["VirtualCameraNode", "main", "scripted_motion"]
@@ -51,11 +53,15 @@ def scripted_motion(
 
 
 class VirtualCameraNode(Node):
-    """Publishes rendered frames + CameraInfo of the finger at the angles of ``angles_source()``.
+    """Publishes rendered frames + CameraInfo of the finger in the pose of ``pose_source()`` or
+    at the angles of ``angles_source()``.
 
     Args:
         angles_source: callable returning the current joint angles theta_1..theta_N [rad] (or None
             to skip a frame); default: :func:`scripted_motion` of the node's clock time.
+        pose_source: callable returning the finger's current :class:`~finray_sim.pose.FingerPose`
+            (or None to skip a frame), rendered with ``VirtualCamera.render_pose``; excludes
+            ``angles_source``.
         node_name: ROS node name.
         camera: a ready :class:`VirtualCamera` (default: built from the YAML parameters).
         **kwargs: passed to ``rclpy.node.Node``.
@@ -65,10 +71,13 @@ class VirtualCameraNode(Node):
         self,
         angles_source: Callable[[], Sequence[float] | np.ndarray | None] | None = None,
         *,
+        pose_source: Callable[[], FingerPose | None] | None = None,
         node_name: str = "finray_virtual_camera",
         camera: VirtualCamera | None = None,
         **kwargs,
     ) -> None:
+        if angles_source is not None and pose_source is not None:
+            raise SimError("virtual camera: give angles_source or pose_source, not both")
         super().__init__(node_name, **kwargs)
         cfg = default_config_dir()
         live = LiveParameters(self)
@@ -141,6 +150,7 @@ class VirtualCameraNode(Node):
             PlaneHomography.from_yaml(hom_yaml),
         )
         self._angles = angles_source or self._scripted
+        self._pose = pose_source
         self._t0 = self.get_clock().now()
         self._index = 0
         self._info = CameraInfo(**self.camera.camera.camera_info_fields())
@@ -174,15 +184,26 @@ class VirtualCameraNode(Node):
             t, self.camera.layout.chain.n, amplitude=self._amplitude, frequency=self._frequency
         )
 
+    def _render(self) -> np.ndarray | None:
+        """This frame's image, or None when the source has nothing to show."""
+        if self._pose is not None:
+            pose = self._pose()
+            if pose is None:
+                return None
+            return self.camera.render_pose(pose, self._options, frame_index=self._index)
+        theta = self._angles()
+        if theta is None:
+            return None
+        return self.camera.render(
+            np.asarray(theta, dtype=float), self._options, frame_index=self._index
+        )
+
     def _on_timer(self) -> None:
         if not self.context.ok():
             return  # shutting down (SIGINT / SIGTERM between timer and publish)
-        theta = self._angles()
-        if theta is None:
+        bgr = self._render()
+        if bgr is None:
             return
-        bgr = self.camera.render(
-            np.asarray(theta, dtype=float), self._options, frame_index=self._index
-        )
         self._index += 1
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self._frame_id)
         img = Image(
