@@ -293,7 +293,8 @@ class VirtualCamera:
     def _draw_body(self, img: np.ndarray, pose: FingerPose) -> None:
         """The pose's polylines (anti-aliased, widths at the hub's image scale) and the hub."""
         lines = [self._densify(p) for p in pose.polylines]
-        uv = self.project(np.concatenate(lines))  # one projection for the whole body
+        # one projection for the whole body
+        uv = self.project(np.concatenate(lines)) if lines else np.zeros((0, 2))
         ends = np.cumsum([len(p) for p in lines])[:-1]
         hub_image = self.homography.plane_to_image(pose.hub.reshape(1, 2))
         scale = float(np.mean(1.0 / self.homography.metres_per_pixel(hub_image)))
@@ -317,7 +318,7 @@ class VirtualCamera:
             cv2.LINE_AA,
             _SHIFT,
         )
-        for k in range(pose.hub_layer, len(polys)):
+        for k in range(pose.hub_layer, len(pose.polylines)):
             draw(k)
 
     def _draw_disc(
