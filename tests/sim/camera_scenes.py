@@ -1,10 +1,11 @@
 """Finger poses for the virtual-camera tests (imported as a plain module; a unique name on purpose).
 
-:func:`structure_like_pose` is a synthetic Fin Ray picture with known geometry (a curved mid-line,
-two walls at a tapering distance from it, slanted ribs, 9 markers at the FREM joint stations of
-the mid-line); :func:`design_pose` is the undeformed centre-line frame of a finray_design design,
-turned about the motor axis, with its markers where the structural plant puts them (the FREM
-stations of the mid-line between the wall centre lines, docs ISSUE 12 decision 3).
+:func:`structure_like_pose` is a synthetic Fin Ray picture with known geometry (a curved
+mid-line, two walls at a tapering distance from it, slanted ribs, 9 markers at the FREM joint
+stations of the mid-line); :func:`design_pose` is the centre-line frame of a finray_design
+design (undeformed and turned about the motor axis, or deformed by the fast model,
+:func:`beam_result`) with its markers where the structural plant puts them (the FREM stations
+of the mid-line between the wall centre lines).
 """
 
 from __future__ import annotations
@@ -12,8 +13,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
 
+from finray_design.beam import BeamResult, solve_beam
 from finray_design.fit_frem import chain_stations, midline
 from finray_design.geometry import Design
+from finray_design.material import Material
+from finray_design.scene import LoadCellScene
 from finray_sim.pose import FingerPose
 from finray_tracker.angles import MarkerLayout
 from finray_tracker.geometry import PlanarLinks
@@ -68,35 +72,50 @@ def structure_like_pose(
     )
 
 
-def design_pose(design: Design, base_angle: float = 0.0) -> FingerPose:
-    """The undeformed centre-line frame of ``design`` turned by ``base_angle`` [rad] about the
-    motor axis: walls (front, back, bottom, tip) and ribs as polylines, markers at the FREM
-    stations of the mid-line between the front and back wall centre lines."""
+def design_pose(
+    design: Design, base_angle: float = 0.0, result: BeamResult | None = None
+) -> FingerPose:
+    """The centre-line frame of ``design``, walls (front, back, bottom, tip) and ribs as
+    polylines, markers at the FREM stations of the mid-line between the front and back wall
+    centre lines: undeformed and turned by ``base_angle`` [rad] about the motor axis, or as
+    deformed in the fast-model ``result`` (world frame; ``base_angle`` ignored)."""
     frame = design.frame()
-    nodes = frame.nodes
+    n = len(frame.nodes)
 
     def chain(kind: str) -> np.ndarray:
         segs = frame.members(kind)
-        order = [segs[0].start] + [s.end for s in segs]
-        return nodes[order]
+        return np.asarray([segs[0].start] + [s.end for s in segs])
 
-    front, back = chain("front"), chain("back")
-    ribs = [nodes[[s.start, s.end]] for s in frame.members("rib")]
-    beams = [nodes[[s.start, s.end]] for kind in ("bottom", "tip") for s in frame.members(kind)]
-    markers = midline(front, back, chain_stations())
-    lines = (*ribs, front, back, *beams)
-    widths = (
-        *(s.thickness for s in frame.members("rib")),
-        design.front_wall,
-        design.back_wall,
-        *(s.thickness for kind in ("bottom", "tip") for s in frame.members(kind)),
-    )
+    if result is None:
+        nodes = _rotate(frame.nodes, base_angle)
+        front, back = nodes[chain("front")], nodes[chain("back")]
+    else:
+        if not result.converged or result.metrics is None or result.displacements is None:
+            raise ValueError(f"design_pose: the fast-model solve failed: {result.message}")
+        assert result.front_wall is not None and result.back_wall is not None
+        # the mesh's first nodes are the frame's; world = R(theta) (x + u) (finray_design.beam)
+        moved = frame.nodes + result.displacements[:n, :2]
+        nodes = _rotate(moved, result.metrics.base_angle)
+        front, back = result.front_wall, result.back_wall
+    members = [s for kind in ("rib", "bottom", "tip") for s in frame.members(kind)]
+    lines = (*(nodes[[s.start, s.end]] for s in members), front, back)
+    n_ribs = len(frame.members("rib"))
     return FingerPose(
-        polylines=tuple(_rotate(p, base_angle) for p in lines),
-        widths=widths,
-        markers=_rotate(markers, base_angle),
+        polylines=lines,
+        widths=(*(s.thickness for s in members), design.front_wall, design.back_wall),
+        markers=midline(front, back, chain_stations()),
         hub=np.zeros(2),
-        kinds=("rib",) * len(ribs) + ("wall",) * (len(lines) - len(ribs)),
+        kinds=("rib",) * n_ribs + ("wall",) * (len(lines) - n_ribs),
+    )
+
+
+def beam_result(design: Design, base_angle: float = 0.15) -> BeamResult:
+    """The fast model of ``design`` (E = 54.8 MPa, the calibrated modulus) turned by
+    ``base_angle`` [rad] against the load cell's button (finray_design LoadCellScene)."""
+    return solve_beam(
+        design,
+        Material(youngs_modulus=54.8e6),
+        LoadCellScene(control="angle", base_angle=base_angle),
     )
 
 

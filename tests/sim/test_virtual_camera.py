@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from camera_scenes import design_pose, layout_for, structure_like_pose
+from camera_scenes import beam_result, design_pose, layout_for, structure_like_pose
 
 from finray_design.fit_frem import relative_angles
 from finray_design.geometry import load_design
@@ -142,6 +142,25 @@ def test_tracker_link_angles_are_the_markers_chord_angles(cam, paper_design):
             assert r.angles.all_measured, name
             err = np.abs(r.angles.theta - truth).max()
             assert err < tol, f"{name}: {err:.5f} rad"
+
+
+@pytest.mark.slow
+def test_deformed_structure_is_tracked_like_on_the_bench(cam, paper_design):
+    """The fast model's paper optimum pressed on the load cell's button (base turned 0.15 rad):
+    its markers are found where projected, and the tracker -- with its own layout through the
+    markers, and with the shipped markers.yaml the simulated rig runs -- measures their chord
+    angles (measured: <= 0.015 px, <= 0.0006 rad)."""
+    pose = design_pose(paper_design, result=beam_result(paper_design, 0.15))
+    truth = relative_angles(pose.markers)
+    assert np.ptp(truth[1:]) > 0.02  # bent: the walls wrap around the button
+    img = cam.render_pose(pose)
+    found = DotDetector().detect(img)
+    assert len(found) == 9
+    assert _nearest(found.uv, cam.project(pose.markers)).max() < 0.05
+    for layout in (layout_for(pose), MarkerLayout.default("dot")):
+        r = MarkerTracker(layout, cam.camera, cam.homography, TrackerConfig.default()).process(img)
+        assert r.angles.all_measured
+        assert np.abs(r.angles.theta - truth).max() < 0.002
 
 
 def test_render_options_apply_to_structure_poses(cam):
