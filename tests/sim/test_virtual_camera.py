@@ -196,7 +196,8 @@ def test_long_segments_are_bent_by_the_lens_distortion(cam):
     truth = np.interp(columns, curve[:, 0], curve[:, 1])
     colour = BODY_COLOURS["wall"][0]  # blue channel: the wall's differs from all else
 
-    def centre_rows(camera: VirtualCamera) -> np.ndarray:
+    def centre_row_error(camera: VirtualCamera) -> float:
+        """Largest 41-column mean of the wall's centre row minus the projected line's [px]."""
         pose = FingerPose((ends,), (0.002,), markers, np.array([0.0, 0.05]))
         bare = FingerPose((), (), markers, pose.hub)
         img, bg = (camera.render_pose(p)[..., 0].astype(float) for p in (pose, bare))
@@ -206,8 +207,8 @@ def test_long_segments_are_bent_by_the_lens_distortion(cam):
         error = (band * rows).sum(axis=0) / band.sum(axis=0) - truth
         return float(np.abs(np.convolve(error, np.ones(41) / 41, "valid")).max())
 
-    split = centre_rows(cam)
-    straight = centre_rows(VirtualCamera(cam.layout, max_segment=1.0))
+    split = centre_row_error(cam)
+    straight = centre_row_error(VirtualCamera(cam.layout, max_segment=1.0))
     assert split < 0.5 and straight > 1.2, (split, straight)
 
 
