@@ -20,9 +20,17 @@ from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
 from finray_interfaces.msg import TrackedMarkers  # noqa: E402
+from finray_sim.errors import SimError  # noqa: E402
+from finray_sim.pose import FingerPose  # noqa: E402
 from finray_sim.virtual_camera import RenderOptions  # noqa: E402
 from finray_sim.virtual_camera_node import VirtualCameraNode, scripted_motion  # noqa: E402
-from finray_tracker.image_msg import array_to_image_fields, from_bgr8  # noqa: E402
+from finray_tracker.angles import MarkerLayout  # noqa: E402
+from finray_tracker.image_msg import (  # noqa: E402
+    array_to_image_fields,
+    from_bgr8,
+    msg_to_array,
+    to_bgr8,
+)
 from finray_tracker.tracker_node import TrackerNode  # noqa: E402
 
 
@@ -119,20 +127,80 @@ def test_topic_mode_with_padded_rgb_frames(ros, vcam):
     assert {"frame_rate_hz", "detection_ratio", "measured_angles_ratio"} <= keys
 
 
-def test_virtual_camera_node_feeds_the_tracker(ros):
-    """The bring-up pattern: a VirtualCameraNode driven by a callable, tracked by tracker_node."""
+def walled_pose(layout: MarkerLayout, theta: np.ndarray) -> FingerPose:
+    """The layout's markers at ``theta`` between two walls 12 mm to either side of the chain,
+    with a rib at every inner joint (a structure-like picture the shipped tracker can follow)."""
+    joints = layout.chain.joint_positions(theta)
+    d = np.gradient(joints, axis=0)
+    normal = np.stack((-d[:, 1], d[:, 0]), axis=1) / np.linalg.norm(d, axis=1)[:, None]
+    front, back = joints + 0.012 * normal, joints - 0.012 * normal
+    ribs = tuple(np.stack((back[k], front[k])) for k in range(1, len(joints) - 1))
+    return FingerPose(
+        (*ribs, front, back),
+        (0.001,) * len(ribs) + (0.001, 0.002),
+        layout.positions(theta),
+        np.zeros(2),
+        kinds=("rib",) * len(ribs) + ("wall", "wall"),
+    )
+
+
+@pytest.mark.parametrize("source", ["angles", "pose"])
+def test_virtual_camera_node_feeds_the_tracker(ros, vcam, source):
+    """The bring-up pattern: a VirtualCameraNode driven by a callable (joint angles, or a pose as
+    the structural plant gives: walls, ribs, markers), tracked by tracker_node."""
     ex, nodes = ros
     theta = np.array([0.1, 0.08, 0.06, 0.05, 0.04, 0.03, 0.02, 0.02])
-    cam = VirtualCameraNode(
-        lambda: theta,
-        parameter_overrides=[Parameter("rate", value=30.0), Parameter("encoding", value="bgra8")],
-    )
+    overrides = [Parameter("rate", value=30.0), Parameter("encoding", value="bgra8")]
+    if source == "angles":
+        cam = VirtualCameraNode(lambda: theta, parameter_overrides=overrides)
+    else:
+        pose = walled_pose(vcam.layout, theta)
+        cam = VirtualCameraNode(pose_source=lambda: pose, parameter_overrides=overrides)
     tracker = TrackerNode()
     sink = Sink()
     _add(ex, nodes, cam, tracker, sink)
     spin_until(ex, lambda: len(sink.joints) >= 5)
     assert len(sink.joints) >= 5
     np.testing.assert_allclose(sink.joints[-1].position, theta, atol=0.005)
+
+
+def test_pose_source_frames_are_render_pose_of_the_pose(ros, vcam):
+    """Each published frame is VirtualCamera.render_pose of the pose; a None pose: no frame."""
+    ex, nodes = ros
+    poses = [walled_pose(vcam.layout, np.full(8, a)) for a in (0.02, 0.06)]
+    calls: list[int] = []
+
+    def source() -> FingerPose | None:
+        calls.append(len(calls))
+        k = calls[-1] % 3
+        return None if k == 2 else poses[k]  # every third call: nothing to show
+
+    quiet = [Parameter("rate", value=30.0), Parameter("noise_sigma", value=0.0)]
+    cam = VirtualCameraNode(pose_source=source, parameter_overrides=quiet)
+    sink = Sink()
+    frames: list[Image] = []
+    sink.create_subscription(
+        Image, "/finray/camera/image_raw", frames.append, qos_profile_sensor_data
+    )
+    _add(ex, nodes, cam, sink)
+    spin_until(ex, lambda: len(frames) >= 4)
+    assert len(frames) >= 4
+    opt = RenderOptions(noise_sigma=0.0)  # no noise, no drift: a frame depends only on its pose
+    want = [cam.camera.render_pose(p, opt) for p in poses]
+    seen = set()
+    for msg in frames:
+        got = to_bgr8(msg_to_array(msg), msg.encoding)
+        match = [k for k, w in enumerate(want) if np.array_equal(got, w)]
+        assert len(match) == 1
+        seen.add(match[0])
+    assert seen == {0, 1}
+    shown = sum(1 for k in calls if k % 3 != 2)
+    assert len(frames) <= shown < len(calls)  # the None calls published nothing
+
+
+def test_pose_and_angles_sources_are_exclusive(ros):
+    with pytest.raises(SimError, match="not both"):
+        VirtualCameraNode(lambda: np.zeros(8), pose_source=lambda: None)
 
 
 def test_file_mode(ros, tmp_path, vcam):
