@@ -87,7 +87,7 @@ def test_chain_pose_is_the_layouts_chain(cam):
 # ---------------------------------------------------------------------- structure poses
 def test_structure_markers_are_detected_where_the_camera_projects_them(cam, paper_design):
     """Dots among walls and ribs: the tracker's detector finds them within 0.05 px of
-    camera.project(pose.markers) (measured: <= 0.017 px, 0.010 px RMS)."""
+    camera.project(pose.markers) (measured: <= 0.020 px, 0.010 px RMS)."""
     errors = []
     for name, pose in _poses(paper_design).items():
         found = DotDetector().detect(cam.render_pose(pose))
@@ -128,8 +128,8 @@ def test_walls_and_ribs_are_drawn_near_the_markers_and_under_them(cam):
 
 def test_tracker_link_angles_are_the_markers_chord_angles(cam, paper_design):
     """The tracker (its own layout through the pose's markers) measures
-    fit_frem.relative_angles(pose.markers): within 0.002 rad clean (measured <= 0.00075 rad),
-    0.005 rad with sensor noise (the tracker's accuracy target)."""
+    fit_frem.relative_angles(pose.markers): within 0.002 rad clean (measured <= 0.0010 rad),
+    0.005 rad with sensor noise (the tracker's accuracy target; measured <= 0.0012 rad)."""
     for name, pose in _poses(paper_design).items():
         truth = relative_angles(pose.markers)
         tracker = MarkerTracker(
@@ -149,7 +149,7 @@ def test_deformed_structure_is_tracked_like_on_the_bench(cam, paper_design):
     """The fast model's paper optimum pressed on the load cell's button (base turned 0.15 rad):
     its markers are found where projected, and the tracker -- with its own layout through the
     markers, and with the shipped markers.yaml the simulated rig runs -- measures their chord
-    angles (measured: <= 0.015 px, <= 0.0006 rad)."""
+    angles (measured: <= 0.013 px, <= 0.00034 rad)."""
     pose = design_pose(paper_design, result=beam_result(paper_design, 0.15))
     truth = relative_angles(pose.markers)
     assert np.ptp(truth[1:]) > 0.02  # bent: the walls wrap around the button
