@@ -44,16 +44,23 @@ from finray_tracker.tracker import MarkerTracker, TrackerConfig  # noqa: E402
 DESIGN = ROOT / "src/finray_design/config/designs/paper_optimum.yaml"
 
 
-def time_frames(render: Callable[[int], np.ndarray], n: int) -> tuple[float, float]:
-    """Median and 95th percentile of the time per frame [ms] (first frame excluded)."""
-    render(0)
-    times = []
+def time_frames(
+    renders: list[Callable[[int], np.ndarray]], n: int
+) -> list[tuple[float, float, float]]:
+    """Minimum, median and 95th percentile of the time per frame [ms] of every render; the
+    renders interleaved frame by frame in a shuffled order, so that other jobs on the machine
+    and the caches slow them alike (first round excluded)."""
+    for render in renders:
+        render(0)
+    rng = np.random.default_rng(0)
+    times = np.zeros((len(renders), n))
     for k in range(n):
-        t0 = time.perf_counter()
-        render(k)
-        times.append(time.perf_counter() - t0)
-    ms = 1e3 * np.array(times)
-    return float(np.median(ms)), float(np.percentile(ms, 95))
+        for i in rng.permutation(len(renders)):
+            t0 = time.perf_counter()
+            renders[i](k)
+            times[i, k] = time.perf_counter() - t0
+    ms = 1e3 * times
+    return [(float(r.min()), float(np.median(r)), float(np.percentile(r, 95))) for r in ms]
 
 
 def marker_errors(cam: VirtualCamera, pose: FingerPose) -> tuple[np.ndarray, float]:
@@ -105,19 +112,24 @@ def main() -> int:
         "# finray_sim virtual camera benchmark",
         "",
         f"640 x 480 frames, OpenCV {cv2.__version__}, cv2.setNumThreads(1), {cpu_name()}, "
-        f"Python {platform.python_version()}. {n} frames per run (first frame excluded). Load "
+        f"Python {platform.python_version()}. {n} frames per run, the runs interleaved frame by "
+        "frame in a shuffled order (first round excluded); min ~ the cost on a quiet core. Load "
         f"average at start {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (other jobs "
-        "inflate the p95).",
+        "inflate the median and p95).",
         "",
         "## Render time per frame",
         "",
-        "| pose | polyline points | options | median [ms] | p95 [ms] |",
-        "|---|---:|---|---:|---:|",
+        "| pose | polyline points | options | min [ms] | median [ms] | p95 [ms] |",
+        "|---|---:|---|---:|---:|---:|",
     ]
-    for name, points, render in scenes:
-        for label, opt in (("clean", RenderOptions()), ("noise 2", RenderOptions(noise_sigma=2))):
-            med, p95 = time_frames(lambda k, r=render, o=opt: r(k, o), n)  # type: ignore[misc]
-            lines.append(f"| {name} | {points} | {label} | {med:.2f} | {p95:.2f} |")
+    runs = [
+        (name, points, label, render, opt)
+        for label, opt in (("clean", RenderOptions()), ("noise 2", RenderOptions(noise_sigma=2)))
+        for name, points, render in scenes
+    ]
+    timed = time_frames([lambda k, r=r, o=o: r(k, o) for *_, r, o in runs], n)  # type: ignore[misc]
+    for (name, points, label, _, _), (low, med, p95) in zip(runs, timed, strict=True):
+        lines.append(f"| {name} | {points} | {label} | {low:.2f} | {med:.2f} | {p95:.2f} |")
     lines += [
         "",
         f"(The fast-model solve of the deformed pose took {solve_s:.1f} s; not part of a frame.)",
