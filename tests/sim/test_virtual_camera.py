@@ -13,7 +13,9 @@ from camera_scenes import beam_result, design_pose, layout_for, structure_like_p
 from finray_design.fit_frem import relative_angles
 from finray_design.geometry import load_design
 from finray_sim.errors import SimError
+from finray_sim.plants import structure_plant_from_scene
 from finray_sim.pose import FingerPose
+from finray_sim.structure_table import TableSettings
 from finray_sim.virtual_camera import (
     BODY_COLOURS,
     HUB_COLOUR,
@@ -161,6 +163,33 @@ def test_deformed_structure_is_tracked_like_on_the_bench(cam, paper_design):
         r = MarkerTracker(layout, cam.camera, cam.homography, TrackerConfig.default()).process(img)
         assert r.angles.all_measured
         assert np.abs(r.angles.theta - truth).max() < 0.002
+
+
+@pytest.mark.slow
+def test_structure_plant_pose_is_tracked_like_on_the_bench(cam, tmp_path):
+    """The simulated rig's finger: StructurePlant (scene load_cell_test: paper optimum on the
+    load-cell plate; a short table) up to the testbed torque.  Its pose's markers are found
+    where projected, and the tracker with the shipped markers.yaml measures their chord angles
+    (measured: <= 0.017 px, <= 0.00094 rad), the plant's truth link angles (but for the
+    interpolation of this coarse table: measured 0.0009 rad)."""
+    settings = TableSettings(delta_max=0.9, stops=4, min_torque=0.5)
+    plant = structure_plant_from_scene(
+        "load_cell_test", settings=settings, cache_dir=tmp_path, progress=False
+    )
+    for torque in (0.0, 0.25, 0.4944):
+        theta, _force = plant.solve(torque)
+        pose = plant.pose()
+        img = cam.render_pose(pose)
+        found = DotDetector().detect(img)
+        assert len(found) == 9
+        assert _nearest(found.uv, cam.project(pose.markers)).max() < 0.05
+        tracker = MarkerTracker(cam.layout, cam.camera, cam.homography, TrackerConfig.default())
+        r = tracker.process(img)
+        assert r.angles.all_measured
+        chords = relative_angles(pose.markers)
+        assert np.abs(r.angles.theta - chords).max() < 0.002, torque
+        assert np.abs(theta - chords).max() < 0.003, torque
+    assert np.abs(theta).max() > 0.3  # the finger is bent at the testbed torque
 
 
 def test_render_options_apply_to_structure_poses(cam):
