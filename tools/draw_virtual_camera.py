@@ -1,18 +1,19 @@
-"""Draw docs/img/virtual_camera_structure.png: what the tracker sees of the structure and of the
-FREM chain.
+"""Draw docs/img/virtual_camera_structure.png: what the tracker sees of the simulated rig's
+finger, the structure, and of the FREM chain.
 
     python tools/draw_virtual_camera.py [OUT.png]   # default docs/img/virtual_camera_structure.png
 
-Left: the paper optimum (finray_design) deformed by the fast model, its base turned 0.15 rad
-against the load cell's button, rendered by ``VirtualCamera.render_pose`` (walls light, ribs
-darker, the 9 markers at the FREM stations of the mid-line).  Right: the FREM chain at the
-relative angles of those markers (``VirtualCamera.render``, the FREM plant's picture).  Clean
-frames (the simulated rig adds 2 grey levels of sensor noise).  The poses are the tests' (tests/sim/
-camera_scenes.py).
+Left: the structural plant (finray_sim.plants.StructurePlant, scene ``load_cell_test``: the paper
+optimum pressed on the load-cell plate) at the testbed torque, rendered by
+``VirtualCamera.render_pose`` (walls light, ribs darker, the 9 markers at the FREM stations of
+the mid-line).  Right: the FREM chain at the plant's truth link angles (``VirtualCamera.render``,
+the FREM plant's picture).  Clean frames (the simulated rig adds 2 grey levels of sensor noise).
+The plant's table comes from the user's cache (built there the first time).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -23,31 +24,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("finray_common", "finray_design", "finray_tracker", "finray_sim"):
+for pkg in ("finray_common", "finray_design", "finray_model", "finray_tracker", "finray_sim"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
-sys.path.insert(0, str(ROOT / "tests" / "sim"))
 
-from camera_scenes import beam_result, design_pose  # noqa: E402
-
-from finray_design.fit_frem import relative_angles  # noqa: E402
-from finray_design.geometry import load_design  # noqa: E402
+from finray_sim.plants import structure_plant_from_scene  # noqa: E402
 from finray_sim.virtual_camera import VirtualCamera  # noqa: E402
 
-BASE_ANGLE = 0.15  # [rad]
+TORQUE = 0.4944  # the testbed's torque [N m]
 
 
 def main(argv: list[str]) -> int:
     out = Path(argv[0]) if argv else ROOT / "docs/img/virtual_camera_structure.png"
-    design = load_design(ROOT / "src/finray_design/config/designs/paper_optimum.yaml")
-    pose = design_pose(design, result=beam_result(design, BASE_ANGLE))
+    plant = structure_plant_from_scene("load_cell_test")
+    theta, force = plant.solve(TORQUE)
+    pose = plant.pose()
+    if not pose.kinds:  # the ribs' kind, should the plant not give it
+        pose = dataclasses.replace(pose, kinds=plant.table.kinds)
     cam = VirtualCamera()
     frames = {
-        f"structure (paper optimum, fast model, base {BASE_ANGLE} rad on the load cell)": (
-            cam.render_pose(pose)
-        ),
-        "FREM chain at the structure markers' link angles": cam.render(
-            relative_angles(pose.markers)
-        ),
+        f"structure (load_cell_test, {TORQUE} N m: delta {plant.shaft_angle:.2f} rad, "
+        f"{force:.1f} N on the plate)": cam.render_pose(pose),
+        "FREM chain at the structure's link angles": cam.render(theta),
     }
     fig, axes = plt.subplots(1, 2, figsize=(12.8, 5.0))
     for ax, (title, bgr) in zip(axes, frames.items(), strict=True):
