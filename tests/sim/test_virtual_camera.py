@@ -271,6 +271,8 @@ MARKERS = np.zeros((9, 2))
     "kwargs,message",
     [
         ({"widths": ()}, "1 polylines but 0 widths"),
+        ({"widths": ("thin",)}, "must be numbers"),
+        ({"polylines": ([[0.0, 0.0], [1.0]],)}, "must be numbers"),
         ({"polylines": (np.zeros((1, 2)),)}, "polyline must be"),
         ({"polylines": (np.zeros((3, 3)),)}, "polyline must be"),
         ({"polylines": (np.array([[0.0, 0.0], [np.nan, 0.0]]),)}, "non-finite polyline"),

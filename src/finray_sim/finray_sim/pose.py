@@ -54,10 +54,15 @@ class FingerPose:
 
     def __post_init__(self) -> None:
         store = object.__setattr__  # frozen: keep the given arrays as float64 arrays
-        store(self, "polylines", tuple(np.asarray(p, dtype=np.float64) for p in self.polylines))
-        store(self, "widths", tuple(float(w) for w in self.widths))
-        store(self, "markers", np.asarray(self.markers, dtype=np.float64))
-        store(self, "hub", np.asarray(self.hub, dtype=np.float64))
+        try:
+            store(self, "polylines", tuple(np.asarray(p, dtype=np.float64) for p in self.polylines))
+            store(self, "widths", tuple(float(w) for w in self.widths))
+            store(self, "markers", np.asarray(self.markers, dtype=np.float64))
+            store(self, "hub", np.asarray(self.hub, dtype=np.float64))
+        except (TypeError, ValueError) as err:
+            raise SimError(
+                f"finger pose: polylines, widths, markers and hub must be numbers: {err}"
+            ) from None
         store(self, "kinds", tuple(self.kinds))
         if len(self.polylines) != len(self.widths):
             raise SimError(
