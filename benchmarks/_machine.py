@@ -21,6 +21,7 @@ def cpu_name() -> str:
 SOURCE_PACKAGES = (
     "finray_common",
     "finray_bag",
+    "finray_design",
     "finray_model",
     "finray_driver",
     "finray_tracker",

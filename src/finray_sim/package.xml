@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>finray_common</exec_depend>
+  <exec_depend>finray_design</exec_depend>
   <exec_depend>finray_driver</exec_depend>
   <exec_depend>finray_model</exec_depend>
   <exec_depend>finray_tracker</exec_depend>
@@ -17,6 +18,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
