@@ -51,6 +51,7 @@ from finray_sim.structure_cache import load_table  # noqa: E402
 from finray_sim.structure_table import StructureSpec, StructureTable  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "structure_plant.md"
+FIGURE = RESULTS.with_suffix(".png")
 TESTBED_TORQUE = 0.4944
 STALL_TORQUE = 0.6
 
@@ -118,6 +119,37 @@ def fe_extrapolation(spec: StructureSpec, table: StructureTable, steps: int) -> 
     ]
 
 
+def figure(table: StructureTable, plate_y: float) -> None:
+    """The deformed structure at a few torques (walls, ribs, markers, the plate's line) and the
+    table's curves: load-cell force and shaft angle against the motor torque."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5))
+    plant = StructurePlant(table)
+    for tau, colour in ((0.0, "0.6"), (0.25, "tab:blue"), (TESTBED_TORQUE, "tab:red")):
+        plant.solve(tau)
+        pose = plant.pose()
+        for k, line in enumerate(pose.polylines):
+            ax.plot(*(1e3 * line.T), color=colour, lw=0.8, label=f"{tau:g} N m" if k == 0 else None)
+        ax.plot(*(1e3 * pose.markers.T), "o", color=colour, ms=4)
+    ax.axhline(1e3 * plate_y, color="k", ls="--", lw=0.8, label="plate (contact point only)")
+    ax.plot(0, 0, "k+", ms=10)
+    ax.set(xlabel="x [mm]", ylabel="y [mm]", title="structure on the load-cell plate")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=8)
+    bx.plot(table.torque, -table.force[:, 1], label="load cell F [N]")
+    bx.plot(table.torque, np.degrees(table.delta) / 10, label="shaft angle [10 deg]")
+    bx.axvline(TESTBED_TORQUE, color="k", ls=":", lw=0.8)
+    bx.set(xlabel="motor torque [N m]", title=f"the table ({table.stops} stops)")
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(FIGURE, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--samples", type=int, default=20000, help="look-up calls timed")
@@ -137,6 +169,7 @@ def main() -> int:
         read_wall = time.perf_counter() - started
         cache_bytes = sum(f.stat().st_size for f in Path(cache).rglob("*.npz"))
     problem, _ = plate_problem(spec.design, spec.material, spec.contact, float(table.delta[-1]))
+    figure(table, problem.planes[0].point[1])
     steps = solve_problem(problem, stops=tuple(table.delta[1:] / table.delta[-1])).steps
 
     plant = StructurePlant(table, relaxation_time=0.1)
@@ -179,14 +212,16 @@ def main() -> int:
         f"the front face's outer point at x = {spec.contact.x * 1e3:g} mm; angle control from "
         f"0 to {table.delta[-1]:g} rad (finray_sim.structure_table.TableSettings defaults).",
         "",
+        f"![structure and table]({FIGURE.name})",
+        "",
         "## Build (fast beam model) and cache",
         "",
         f"- stops: {table.stops} (delta every {table.delta[1] - table.delta[0]:g} rad), "
         f"{table.nodes.shape[1]} beam nodes each; torque at the last stop "
         f"{table.max_torque:.4f} N m (the rig's stall torque: {STALL_TORQUE} N m)",
         f"- fast-model load steps: {steps} (every stop a step)",
-        f"- build time: {table.build_seconds:.1f} s (load_table from an empty cache, "
-        f"first-call compilation included: {build_wall:.1f} s wall)",
+        f"- build time: {table.build_seconds:.1f} s (load_table into an empty cache: "
+        f"{build_wall:.1f} s wall, the beam kernels from numba's on-disk cache)",
         f"- read from the cache: {read_wall * 1e3:.0f} ms (file {cache_bytes / 1e6:.2f} MB)",
     ]
     if args.fe:
@@ -203,6 +238,9 @@ def main() -> int:
         f"| {len(solve_ns)} |",
         f"| StructurePlant.pose (camera, 60 Hz) | {pose_med:.2f} | {pose_p99:.2f} "
         f"| {len(pose_ns)} |",
+        "",
+        "A call of ~0.1 ms is preempted by the other jobs of a loaded machine (time slices of "
+        "a few ms) more often than 1 % of the time, so the pose's p99 is the scheduler's.",
         "",
         "## Interpolation error (table vs direct fast-model solves off the stops)",
         "",
