@@ -34,11 +34,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import numpy.typing as npt
 
 from .chain import Chain
 from .errors import DynamicsError
 
 __all__ = ["TPU95A_DENSITY", "FinRayGeometry", "LinkInertia"]
+
+FloatArray = npt.NDArray[np.float64]
 
 #: Density of TPU 95A [kg/m^3] (printed, solid material).
 TPU95A_DENSITY = 1220.0
@@ -90,7 +93,7 @@ class FinRayGeometry:
                 f"rib_angle must be within (-90, 90) deg, got {np.rad2deg(self.rib_angle)} deg"
             )
 
-    def width(self, x) -> np.ndarray:
+    def width(self, x: npt.ArrayLike) -> FloatArray:
         """In-plane width w(x) at distance x from the base [m]."""
         x = np.asarray(x, dtype=float)
         return self.base_width + (self.tip_width - self.base_width) * x / self.length
@@ -101,15 +104,15 @@ class FinRayGeometry:
         return float(np.hypot(1.0, slope))
 
     def _rib_fill(self) -> float:
-        return self.rib_thickness / (self.rib_spacing * np.cos(self.rib_angle))
+        return float(self.rib_thickness / (self.rib_spacing * np.cos(self.rib_angle)))
 
-    def linear_density(self, x) -> np.ndarray:
+    def linear_density(self, x: npt.ArrayLike) -> FloatArray:
         """Mass per unit centre-line length lambda(x) [kg/m]: walls plus smeared ribs."""
         w = self.width(x)
         walls = (self.front_wall + self.back_wall) * self._wall_factor()
         return self.density * self.depth * (walls + self._rib_fill() * w)
 
-    def lateral_moment_density(self, x) -> np.ndarray:
+    def lateral_moment_density(self, x: npt.ArrayLike) -> FloatArray:
         """First moment of mass about the centre line per unit length, int y dm / dx [kg]."""
         w = self.width(x)
         walls = (
@@ -117,13 +120,13 @@ class FinRayGeometry:
         ) * self._wall_factor()  # front at +w/2, back at -w/2
         return self.density * self.depth * walls * 0.5 * w
 
-    def transverse_inertia_density(self, x) -> np.ndarray:
+    def transverse_inertia_density(self, x: npt.ArrayLike) -> FloatArray:
         """Second moment of mass about the centre line per unit length, int y^2 dm / dx [kg m]."""
         w = self.width(x)
         walls = (self.front_wall + self.back_wall) * self._wall_factor()
         return self.density * self.depth * (walls * 0.25 * w**2 + self._rib_fill() * w**3 / 12.0)
 
-    def fill_fraction(self, x) -> np.ndarray:
+    def fill_fraction(self, x: npt.ArrayLike) -> FloatArray:
         """Effective fill: wall-and-rib material over the solid trapezoid section at x."""
         return self.linear_density(x) / (self.density * self.depth * self.width(x))
 
@@ -139,7 +142,7 @@ class FinRayGeometry:
         return float(0.5 * self.length * _GAUSS_W @ self.linear_density(x)) + self.bottom_mass
 
 
-def _as_array(name: str, values, n: int, *, positive: bool) -> np.ndarray:
+def _as_array(name: str, values: npt.ArrayLike, n: int, *, positive: bool) -> FloatArray:
     arr = np.array(np.broadcast_to(np.asarray(values, dtype=float), (n,)), dtype=float)
     if not np.all(np.isfinite(arr)):
         raise DynamicsError(f"{name} must be finite, got {arr}")
@@ -163,10 +166,10 @@ class LinkInertia:
         >= 0).
     """
 
-    mass: np.ndarray
-    com: np.ndarray
-    inertia: np.ndarray
-    com_lateral: np.ndarray = field(default=None)  # type: ignore[arg-type]  # set in __post_init__
+    mass: FloatArray
+    com: FloatArray
+    inertia: FloatArray
+    com_lateral: FloatArray = field(default=None)  # type: ignore[arg-type]  # set in __post_init__
 
     def __post_init__(self) -> None:
         mass = np.asarray(self.mass, dtype=float).reshape(-1)
