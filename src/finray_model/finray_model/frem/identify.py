@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from . import kernels as _k
 from .chain import PAPER_C1, PAPER_K1, PAPER_LENGTHS, Chain
@@ -41,6 +42,8 @@ __all__ = [
     "read_csv",
     "table_iv_variants",
 ]
+
+FloatArray = npt.NDArray[np.float64]
 
 #: Table IV: moment [N m], contact force [N], theta_1..theta_8 [rad] (as printed).
 PAPER_TABLE_IV: dict[str, Any] = {
@@ -68,10 +71,10 @@ class IdentificationData:
             "normal" (F along the link's left normal).
     """
 
-    moment: np.ndarray
-    force: np.ndarray
-    theta: np.ndarray
-    theta_dot: np.ndarray | None
+    moment: FloatArray
+    force: FloatArray
+    theta: FloatArray
+    theta_dot: FloatArray | None
     link: int
     offset: float
     direction: tuple[float, float] | str = (0.0, -1.0)
@@ -126,10 +129,10 @@ class IdentificationResult:
     c1: float
     k1_sigma: float
     c1_sigma: float
-    covariance: np.ndarray
-    stiffness: np.ndarray
-    damping: np.ndarray
-    residual: np.ndarray
+    covariance: FloatArray
+    stiffness: FloatArray
+    damping: FloatArray
+    residual: FloatArray
     rss: float
     dof: int
     joints: tuple[int, ...]
@@ -138,7 +141,7 @@ class IdentificationResult:
     message: str
 
 
-def _shape(law, n: int) -> np.ndarray:
+def _shape(law: str | npt.ArrayLike, n: int) -> FloatArray:
     if isinstance(law, str):
         if law != "parabolic":
             raise IdentificationError(
@@ -150,14 +153,14 @@ def _shape(law, n: int) -> np.ndarray:
         raise IdentificationError(
             f"stiffness shape must be {n} finite values >= 0 with w_1 > 0, got {law!r}"
         )
-    return w / w[0]
+    return w / float(w[0])
 
 
 def identify(
-    lengths,
+    lengths: npt.ArrayLike,
     data: IdentificationData,
     *,
-    law="parabolic",
+    law: str | npt.ArrayLike = "parabolic",
     joints: Sequence[int] | None = None,
     motor_model: str = "joint1",
     base_offset: float = 0.0,
@@ -275,7 +278,11 @@ def identify(
 
 
 def read_csv(
-    path: str | Path, *, link: int, offset: float, direction=(0.0, -1.0)
+    path: str | Path,
+    *,
+    link: int,
+    offset: float,
+    direction: tuple[float, float] | str = (0.0, -1.0),
 ) -> IdentificationData:
     """Samples from a CSV with a header: ``moment, force, theta_1..theta_N[,
     theta_dot_1..theta_dot_N]``.
@@ -314,7 +321,11 @@ def read_csv(
 
 
 def paper_table_iv(
-    *, theta_sign: float = 1.0, link: int = 5, offset: float = 0.0, direction=(0.0, -1.0)
+    *,
+    theta_sign: float = 1.0,
+    link: int = 5,
+    offset: float = 0.0,
+    direction: tuple[float, float] | str = (0.0, -1.0),
 ) -> IdentificationData:
     """Table IV as one static sample (contact on link 5; eq. 20 puts it at joint 5, offset 0)."""
     t = PAPER_TABLE_IV
