@@ -51,8 +51,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
+from . import elastica as el
 from . import layouts as _lay
+from .dynamics import FingerDynamics
 from .errors import DiscretisationError, DynamicsError, FremError
 from .statics import solve_equilibrium
 
@@ -67,6 +70,10 @@ __all__ = [
 ]
 
 LOG = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+#: eigenvalues: numpy.linalg.eigvals gives a real array when every eigenvalue is real
+Eigenvalues = npt.NDArray[np.inexact[Any]]
 
 #: Model names, most complete first (the ModelEstimate message uses the same strings).
 MODELS = ("full_dynamics", "first_order", "quasi_static")
@@ -133,7 +140,9 @@ class FidelityChoice:
         )
 
     @classmethod
-    def forced(cls, dynamics, model: str, *, reduce_unloaded: bool = True) -> FidelityChoice:
+    def forced(
+        cls, dynamics: FingerDynamics, model: str, *, reduce_unloaded: bool = True
+    ) -> FidelityChoice:
         """The user's choice, with the unloaded-link reduction applied where valid."""
         if model not in MODELS:
             raise DynamicsError(f"unknown fidelity {model!r}; choose 'auto' or one of {MODELS}")
@@ -155,7 +164,7 @@ class FidelityChoice:
         return cls(model, n, solved, tuple(reasons))
 
 
-def _first_order_modes(c: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, bool]:
+def _first_order_modes(c: FloatArray, k: FloatArray) -> tuple[Eigenvalues, bool]:
     """Eigenvalues of the first-order model C x' = -K x with diagonal C (zeros: algebraic rows)."""
     d = c > 0
     u = ~d
@@ -170,7 +179,9 @@ def _first_order_modes(c: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, bool]:
     return np.linalg.eigvals(-kdd / c[d][:, None]), True
 
 
-def timescales(dynamics, theta, t: float = 0.0, joints: int | None = None) -> Timescales:
+def timescales(
+    dynamics: FingerDynamics, theta: npt.ArrayLike, t: float = 0.0, joints: int | None = None
+) -> Timescales:
     """Linearised time scales of ``dynamics`` about ``theta`` at rest, inputs at time ``t``.
 
     ``joints``: analyse joints 1..joints with the distal ones locked (default: the whole chain).
@@ -232,17 +243,17 @@ def _inertia_error(ts: Timescales, tau_in: float) -> float:
     return max(shift * tau / max(tau_in, tau) for tau, shift in ts.slow_shift)
 
 
-def _input_timescale(dynamics) -> float:
+def _input_timescale(dynamics: FingerDynamics) -> float:
     """The shortest time scale among the scene's input signals (inf if all are constant)."""
     return min((float(s.timescale) for s in dynamics.signals), default=math.inf)
 
 
 def select_fidelity(
-    dynamics,
+    dynamics: FingerDynamics,
     *,
     t_span: tuple[float, float],
-    theta0=None,
-    t_eval=None,
+    theta0: npt.ArrayLike | None = None,
+    t_eval: npt.ArrayLike | None = None,
     t_resolution: float | None = None,
     tol: float = 0.05,
     reduce_unloaded: bool = True,
@@ -376,7 +387,9 @@ def select_fidelity(
     return choice
 
 
-def _quasi_static_state(dynamics, t: float, theta0) -> np.ndarray | None:
+def _quasi_static_state(
+    dynamics: FingerDynamics, t: float, theta0: npt.ArrayLike
+) -> FloatArray | None:
     """Quasi-static equilibrium for the inputs at time t (None if the static solver fails)."""
     try:
         problem, tau = dynamics.static_problem_at(t)
@@ -418,9 +431,9 @@ _ORDERS = {"paper": 1, "hencky": 2}
 
 
 def select_elements(
-    rod,
+    rod: el.Rod,
     items: Sequence[Any] = (),
-    base=None,
+    base: el.Base | None = None,
     *,
     accuracy: float = 0.01,
     layout: str = "paper",
@@ -450,9 +463,9 @@ def select_elements(
     if not (accuracy > 0):
         raise DiscretisationError(f"accuracy must be > 0, got {accuracy}")
     p = _ORDERS[layout]
-    cache: dict[int, np.ndarray | None] = {}
+    cache: dict[int, FloatArray | None] = {}
 
-    def tip(nn: int) -> np.ndarray | None:
+    def tip(nn: int) -> FloatArray | None:
         if nn not in cache:
             disc = _lay.discretise(rod, nn, layout, base)
             res = solve_equilibrium(disc.chain, disc.loads(items))
