@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from . import kernels as _k
 from . import loads as _loads
@@ -55,8 +56,10 @@ __all__ = [
     "newton_euler",
 ]
 
+FloatArray = npt.NDArray[np.float64]
 
-def _suffix(x: np.ndarray, axis: int) -> np.ndarray:
+
+def _suffix(x: FloatArray, axis: int) -> FloatArray:
     """Suffix sums along ``axis`` (0, -1 or -2): out[j] = sum_{k >= j} x[k] (multiplication by
     L^T)."""
     if axis == -2:
@@ -66,7 +69,7 @@ def _suffix(x: np.ndarray, axis: int) -> np.ndarray:
     return np.cumsum(x[..., ::-1], axis=-1)[..., ::-1]
 
 
-def _lt_x_l(x: np.ndarray) -> np.ndarray:
+def _lt_x_l(x: FloatArray) -> FloatArray:
     """L^T X L for L the lower-triangular matrix of ones (absolute -> relative angles)."""
     return _suffix(_suffix(x, -2), -1)
 
@@ -96,7 +99,7 @@ class RigidBody:
         self.n = n
 
     # -- internals ------------------------------------------------------------------------
-    def _w(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _w(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         phi = np.cumsum(theta, axis=-1)
         d = phi[..., :, None] - phi[..., None, :]
         cs, sn = np.cos(d), np.sin(d)
@@ -104,27 +107,27 @@ class RigidBody:
         wp = self._S * cs - self._G * sn  # dW/d(phi_k - phi_l)
         return w, wp
 
-    def _check(self, x, name: str) -> np.ndarray:
+    def _check(self, x: npt.ArrayLike, name: str) -> FloatArray:
         x = np.asarray(x, dtype=float)
         if x.shape[-1:] != (self.n,):
             raise DynamicsError(f"{name} must have last dimension {self.n}, got shape {x.shape}")
         return x
 
     # -- public API -----------------------------------------------------------------------
-    def mass_matrix(self, theta) -> np.ndarray:
+    def mass_matrix(self, theta: npt.ArrayLike) -> FloatArray:
         """Joint-space mass matrix M(theta), shape (..., N, N) (eq. 15); symmetric positive
         definite."""
         w, _ = self._w(self._check(theta, "theta"))
         return _lt_x_l(w)
 
-    def bias(self, theta, dtheta) -> np.ndarray:
+    def bias(self, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> FloatArray:
         """Coriolis/centripetal torques b(theta, theta'), shape (..., N) (eq. 15; no gravity)."""
         theta, dtheta = self._check(theta, "theta"), self._check(dtheta, "dtheta")
         _, wp = self._w(theta)
         om = np.cumsum(dtheta, axis=-1)
         return _suffix(-np.einsum("...kl,...l->...k", wp, om**2), -1)
 
-    def coriolis_matrix(self, theta, dtheta) -> np.ndarray:
+    def coriolis_matrix(self, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> FloatArray:
         """C(theta, theta') with b = C theta' and M' - 2C skew-symmetric, shape (..., N, N)."""
         theta, dtheta = self._check(theta, "theta"), self._check(dtheta, "dtheta")
         _, wp = self._w(theta)
@@ -133,7 +136,9 @@ class RigidBody:
         # b_theta = L^T Cphi omega = L^T Cphi L theta'
         return _lt_x_l(cphi)
 
-    def inverse_dynamics(self, theta, dtheta, ddtheta) -> np.ndarray:
+    def inverse_dynamics(
+        self, theta: npt.ArrayLike, dtheta: npt.ArrayLike, ddtheta: npt.ArrayLike
+    ) -> FloatArray:
         """tau_RB = M(theta) theta'' + b(theta, theta') (eq. 15), shape (..., N)."""
         theta = self._check(theta, "theta")
         w, wp = self._w(theta)
@@ -143,8 +148,8 @@ class RigidBody:
         return _suffix(e, -1)
 
     def inverse_dynamics_derivatives(
-        self, theta, dtheta, ddtheta
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        self, theta: npt.ArrayLike, dtheta: npt.ArrayLike, ddtheta: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """tau_RB and its partial derivatives (d tau/d theta, d tau/d theta'), single configuration.
 
         d tau/d theta'' is M(theta).  Returns ``(tau, dtau_dtheta, dtau_ddtheta)``, shapes (N,),
@@ -163,19 +168,24 @@ class RigidBody:
         de_dom = -2.0 * wp * om[None, :]
         return _suffix(e, 0), _lt_x_l(de_dphi), _lt_x_l(de_dom)
 
-    def mass_matrix_and_bias(self, theta, dtheta) -> tuple[np.ndarray, np.ndarray]:
+    def mass_matrix_and_bias(
+        self, theta: npt.ArrayLike, dtheta: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
         """M(theta) and b(theta, theta') together (one evaluation of the trigonometric terms)."""
         w, wp = self._w(self._check(theta, "theta"))
         om = np.cumsum(self._check(dtheta, "dtheta"), axis=-1)
         return _lt_x_l(w), _suffix(-np.einsum("...kl,...l->...k", wp, om**2), -1)
 
-    def kinetic_energy(self, theta, dtheta) -> np.ndarray:
-        """T = 1/2 theta'^T M theta' [J], shape (...)."""
+    def kinetic_energy(
+        self, theta: npt.ArrayLike, dtheta: npt.ArrayLike
+    ) -> FloatArray | np.float64:
+        """T = 1/2 theta'^T M theta' [J], shape (...) (a scalar for one configuration)."""
         w, _ = self._w(self._check(theta, "theta"))
         om = np.cumsum(self._check(dtheta, "dtheta"), axis=-1)
-        return 0.5 * np.einsum("...k,...kl,...l->...", om, w, om)
+        energy: FloatArray | np.float64 = 0.5 * np.einsum("...k,...kl,...l->...", om, w, om)
+        return energy
 
-    def com_positions(self, theta) -> np.ndarray:
+    def com_positions(self, theta: npt.ArrayLike) -> FloatArray:
         """Centres of mass of links 1..N in ``finray_base``, shape (..., N, 2) [m]."""
         theta = self._check(theta, "theta")
         joints = self.chain.joint_positions(theta)[..., :-1, :]
@@ -186,7 +196,7 @@ class RigidBody:
 
 
 # ====================================================================== Newton-Euler (eqs. 4-14)
-def _rot_z(angle: float) -> np.ndarray:
+def _rot_z(angle: float) -> FloatArray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -194,12 +204,12 @@ def _rot_z(angle: float) -> np.ndarray:
 def newton_euler(
     chain: Chain,
     inertia: LinkInertia,
-    theta,
-    dtheta,
-    ddtheta,
+    theta: npt.ArrayLike,
+    dtheta: npt.ArrayLike,
+    ddtheta: npt.ArrayLike,
     *,
-    external: Sequence[tuple[int, float, Any]] = (),
-) -> np.ndarray:
+    external: Sequence[tuple[int, float, npt.ArrayLike]] = (),
+) -> FloatArray:
     """Joint torques from the Newton-Euler recursion of the paper (eqs. 4-14), one configuration.
 
     Returns tau = M theta'' + b - sum J_p^T f_ext, i.e. the joint torques the actuators/springs must
@@ -356,9 +366,9 @@ class FingerDynamics:
                 Constant(1.0) if s is None else as_signal(s) for s in self.load_signals
             )
         self.rigid = RigidBody(self.chain, self.inertia)
-        self._k = np.asarray(self.chain.stiffness, dtype=float)
-        self._c = np.asarray(self.chain.damping, dtype=float)
-        self._lengths = np.ascontiguousarray(self.chain.lengths, dtype=float)
+        self._k = np.asarray(self.chain.stiffness, dtype=np.float64)
+        self._c = np.asarray(self.chain.damping, dtype=np.float64)
+        self._lengths = np.ascontiguousarray(self.chain.lengths, dtype=np.float64)
         self._minus_k = -np.diag(self._k)
         self._compile_loads()
         _k.warmup()  # compile (or load from numba's cache) the load kernels outside any hot path
@@ -366,8 +376,8 @@ class FingerDynamics:
     def _compile_loads(self) -> None:
         """Pack the loads into kernel tables, one per distinct time signal (loads are linear in
         their magnitude, so s(t) scales Q and dQ); penalty contacts as kernel contact rows."""
-        groups: dict[int, tuple[Any, list[np.ndarray]]] = {}
-        self._penalty: list[tuple[Any, np.ndarray, float]] = []
+        groups: dict[int, tuple[Any, list[FloatArray]]] = {}
+        self._penalty: list[tuple[Any, FloatArray, float]] = []
         self._generic: list[tuple[Any, Any]] = []
         for load, sig in zip(self.loads, self.load_signals, strict=False):  # type: ignore[arg-type]
             if isinstance(load, _loads.PenaltyContact):
@@ -392,7 +402,7 @@ class FingerDynamics:
         # __post_init__ made every input a Signal
         return (cast(Signal, self.motor), *cast("tuple[Signal, ...]", self.load_signals))
 
-    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+    def breakpoints(self, t0: float, t1: float) -> FloatArray:
         """Times in (t0, t1) where an input is not smooth (steps, ramp corners)."""
         pts = [b for s in self.signals for b in s.breakpoints if t0 < b < t1]
         return np.unique(np.asarray(pts, dtype=float))
@@ -461,7 +471,7 @@ class FingerDynamics:
         return problem, float(motor(t))
 
     # -- right-hand side of eq. 27 --------------------------------------------------------
-    def applied_force(self, t: float, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def applied_force(self, t: float, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         """tau_m(t) e_1 + sum_j s_j(t) Q_j(theta) - K theta, and its theta-derivative (N,), (N, N).
 
         This is everything in eq. 27 except inertia and damping; its zero is the quasi-static
@@ -503,7 +513,7 @@ class FingerDynamics:
                 dq += s * np.asarray(dql, dtype=float)
         return q, dq
 
-    def contact_forces(self, theta) -> list[float]:
+    def contact_forces(self, theta: npt.ArrayLike) -> list[float]:
         """Penalty contact force magnitudes lambda >= 0 [N] at ``theta``, one per penalty
         contact."""
         theta = np.ascontiguousarray(theta, dtype=float)
@@ -515,15 +525,19 @@ class FingerDynamics:
             out.append(stiffness * max(0.0, -float(info[0, 0])))
         return out
 
-    def residual(self, t: float, theta, dtheta, ddtheta) -> np.ndarray:
+    def residual(
+        self, t: float, theta: npt.ArrayLike, dtheta: npt.ArrayLike, ddtheta: npt.ArrayLike
+    ) -> FloatArray:
         """Eq. 27 as ``tau_RB + tau_k + tau_c - (tau_motor - tau_f)``: zero on a true motion."""
         theta = np.asarray(theta, dtype=float)
         q, _ = self.applied_force(t, theta)
         return (
-            self.rigid.inverse_dynamics(theta, dtheta, ddtheta) + self._c * np.asarray(dtheta) - q
+            self.rigid.inverse_dynamics(theta, dtheta, ddtheta)
+            + self._c * np.asarray(dtheta, dtype=np.float64)
+            - q
         )
 
-    def acceleration(self, t: float, theta, dtheta) -> np.ndarray:
+    def acceleration(self, t: float, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> FloatArray:
         """theta'' from eq. 27: M^-1 (Q - K theta - C theta' - b)."""
         theta = np.asarray(theta, dtype=float)
         dtheta = np.asarray(dtheta, dtype=float)
@@ -532,13 +546,13 @@ class FingerDynamics:
         return np.linalg.solve(mm, q - self._c * dtheta - b)
 
     # full model: y = [theta, theta'], y' = f(t, y)
-    def full_rhs(self, t: float, y) -> np.ndarray:
+    def full_rhs(self, t: float, y: npt.ArrayLike) -> FloatArray:
         """State derivative of the full model (eq. 27), y = [theta, theta'] (2N,)."""
         y = np.asarray(y, dtype=float)
         n = self.n
         return np.concatenate((y[n:], self.acceleration(t, y[:n], y[n:])))
 
-    def full_rhs_jacobian(self, t: float, y) -> tuple[np.ndarray, np.ndarray]:
+    def full_rhs_jacobian(self, t: float, y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """f(t, y) and the analytic Jacobian df/dy (2N, 2N) of the full model.
 
         d theta''/d theta = M^-1 (dQ/dtheta - d tau_RB/dtheta |_{theta''}),
@@ -559,22 +573,29 @@ class FingerDynamics:
 
     # first-order model: C theta' = applied_force(t, theta)
     @property
-    def damping_matrix(self) -> np.ndarray:
+    def damping_matrix(self) -> FloatArray:
         """C = diag(c_i) (eq. 22): the mass matrix of the first-order (inertia-free) model."""
         return np.diag(self._c)
 
-    def energy(self, theta, dtheta) -> np.ndarray:
+    def energy(self, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> FloatArray | np.float64:
         """Kinetic plus spring energy T + 1/2 theta^T K theta [J] (loads' potentials not
-        included)."""
+        included); shape (...), a scalar for one configuration."""
         theta = np.asarray(theta, dtype=float)
-        return self.rigid.kinetic_energy(theta, dtheta) + 0.5 * np.sum(self._k * theta**2, axis=-1)
+        energy: FloatArray | np.float64 = self.rigid.kinetic_energy(theta, dtheta) + 0.5 * np.sum(
+            self._k * theta**2, axis=-1
+        )
+        return energy
 
-    def dissipation_rate(self, dtheta) -> np.ndarray:
-        """Power dissipated by the joint dampers, theta'^T C theta' [W]."""
+    def dissipation_rate(self, dtheta: npt.ArrayLike) -> FloatArray | np.float64:
+        """Power dissipated by the joint dampers, theta'^T C theta' [W]; shape (...), a scalar
+        for one configuration."""
         dtheta = np.asarray(dtheta, dtype=float)
-        return np.sum(self._c * dtheta**2, axis=-1)
+        power: FloatArray | np.float64 = np.sum(self._c * dtheta**2, axis=-1)
+        return power
 
-    def linearization(self, t: float, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def linearization(
+        self, t: float, theta: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(M, C, K_eff) about ``theta`` at rest: M x'' + C x' + K_eff x = 0, K_eff = -d(applied)/d
         theta."""
         theta = np.asarray(theta, dtype=float)
