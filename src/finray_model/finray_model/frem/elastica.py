@@ -39,10 +39,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, SupportsFloat, cast, overload
 
 import numpy as np
-from scipy.integrate import solve_ivp
+import numpy.typing as npt
+from scipy.integrate import OdeSolution, solve_ivp
 from scipy.optimize import minimize_scalar
 
 from .errors import ElasticaError
@@ -62,6 +63,8 @@ __all__ = [
     "solve_reference",
 ]
 
+FloatArray = npt.NDArray[np.float64]
+
 
 # ---------------------------------------------------------------------------------- the rod
 class _Uniform:
@@ -70,7 +73,7 @@ class _Uniform:
     def __init__(self, ei: float) -> None:
         self.ei = float(ei)
 
-    def __call__(self, s: np.ndarray) -> np.ndarray:
+    def __call__(self, s: FloatArray) -> FloatArray:
         return np.full(np.shape(s), self.ei)
 
     def __repr__(self) -> str:
@@ -84,7 +87,7 @@ class _Parabolic:
         self.ei0 = float(ei0)
         self.apex = float(apex)
 
-    def __call__(self, s: np.ndarray) -> np.ndarray:
+    def __call__(self, s: FloatArray) -> FloatArray:
         return self.ei0 * np.maximum(0.0, 1.0 - np.asarray(s, dtype=float) / self.apex) ** 2
 
     def __repr__(self) -> str:
@@ -103,7 +106,7 @@ class Rod:
     """
 
     length: float
-    bending_stiffness: Callable[[np.ndarray], np.ndarray]
+    bending_stiffness: Callable[[FloatArray], FloatArray]
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.length) and self.length > 0):
@@ -139,7 +142,7 @@ class Rod:
             raise ElasticaError(f"apex must be finite and > 0, got {apex}")
         return cls(length, _Parabolic(ei0, apex))
 
-    def ei(self, s) -> np.ndarray:
+    def ei(self, s: npt.ArrayLike) -> FloatArray:
         """EI at arc length(s) ``s`` [N m^2] (array of the shape of ``s``)."""
         return np.asarray(self.bending_stiffness(np.asarray(s, dtype=float)), dtype=float)
 
@@ -149,14 +152,14 @@ class Rod:
 
 
 # ---------------------------------------------------------------------------------- loads
-def _vec2(name: str, value) -> tuple[float, float]:
+def _vec2(name: str, value: npt.ArrayLike) -> tuple[float, float]:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.size != 2 or not np.all(np.isfinite(arr)):
         raise ElasticaError(f"{name} must be two finite numbers, got {value!r}")
     return float(arr[0]), float(arr[1])
 
 
-def _finite(name: str, value) -> float:
+def _finite(name: str, value: SupportsFloat) -> float:
     v = float(value)
     if not np.isfinite(v):
         raise ElasticaError(f"{name} must be finite, got {value!r}")
@@ -280,7 +283,7 @@ class ReferenceProblem:
     """A rod, its loads and contacts, and its base."""
 
     rod: Rod
-    loads: tuple = ()
+    loads: tuple[Load, ...] = ()
     base: Base = field(default_factory=Base)
 
     def __post_init__(self) -> None:
@@ -326,13 +329,13 @@ class ReferenceResult:
     message: str
     nit: int
     residual: float
-    tip: np.ndarray
+    tip: FloatArray
     tip_angle: float
     base_angle: float
     base_moment: float
-    base_force: np.ndarray
-    contact_forces: np.ndarray
-    contact_arclength: np.ndarray
+    base_force: FloatArray
+    contact_forces: FloatArray
+    contact_arclength: FloatArray
     load_steps: int
     problem: ReferenceProblem
     _sol: _Shot | None = field(default=None, repr=False)
@@ -346,22 +349,22 @@ class ReferenceResult:
             raise ElasticaError("no solution trajectory stored")
         return self._sol
 
-    def state(self, s) -> np.ndarray:
+    def state(self, s: npt.ArrayLike) -> FloatArray:
         """(x, y, theta, m) at arc length(s) ``s`` [m, m, rad, N m], shape (..., 4).
 
         At a point load the value just proximal of it is returned.
         """
         return self._require().evaluate(np.asarray(s, dtype=float))
 
-    def position(self, s) -> np.ndarray:
+    def position(self, s: npt.ArrayLike) -> FloatArray:
         """Centre-line position r(s), shape (..., 2) [m]."""
         return self.state(s)[..., :2]
 
-    def theta(self, s) -> np.ndarray:
+    def theta(self, s: npt.ArrayLike) -> FloatArray:
         """Tangent angle theta(s) [rad]."""
         return self.state(s)[..., 2]
 
-    def moment(self, s) -> np.ndarray:
+    def moment(self, s: npt.ArrayLike) -> FloatArray:
         """Internal bending moment m(s) = EI(s) theta'(s) [N m]."""
         return self.state(s)[..., 3]
 
@@ -370,13 +373,15 @@ class ReferenceResult:
 class _Shot:
     """One integration of the rod from the base for given unknowns, with dense output."""
 
-    def __init__(self, length: float, ei_ref: float, breaks: list[float], sols: list) -> None:
+    def __init__(
+        self, length: float, ei_ref: float, breaks: list[float], sols: list[OdeSolution]
+    ) -> None:
         self.length = length
         self.ei_ref = ei_ref
         self.breaks = np.asarray(breaks)  # nondimensional segment boundaries, len = len(sols) + 1
         self.sols = sols
 
-    def evaluate(self, s: np.ndarray) -> np.ndarray:
+    def evaluate(self, s: FloatArray) -> FloatArray:
         L, E = self.length, self.ei_ref
         sig = np.clip(np.asarray(s, dtype=float) / L, 0.0, 1.0)
         flat = sig.reshape(-1)
@@ -385,7 +390,7 @@ class _Shot:
         for k in np.unique(seg):
             idx = np.nonzero(seg == k)[0]
             out[idx] = self.sols[k](flat[idx])[:4].T
-        scale = np.array([L, L, 1.0, E / L])
+        scale = np.array([L, L, 1.0, E / L], dtype=np.float64)
         return (out * scale).reshape((*sig.shape, 4))
 
 
@@ -409,13 +414,13 @@ class _Compiled:
         L, E = self.L, self.E
         self.fscale = L * L / E
         self.mscale = L / E
-        self.forces: list[tuple[float, np.ndarray]] = []  # (sigma, nondim F)
+        self.forces: list[tuple[float, FloatArray]] = []  # (sigma, nondim F)
         self.followers: list[tuple[float, float]] = []
         self.moments: list[tuple[float, float]] = []
         self.planes: list[
-            tuple[int, float, np.ndarray, np.ndarray]
+            tuple[int, float, FloatArray, FloatArray]
         ] = []  # (load idx, sigma, point, normal)
-        self.spheres: list[tuple[int, np.ndarray, float]] = []  # (load idx, centre, radius)
+        self.spheres: list[tuple[int, FloatArray, float]] = []  # (load idx, centre, radius)
         for i, ld in enumerate(problem.loads):
             if isinstance(ld, PointForce):
                 self.forces.append((min(ld.s / L, 1.0), np.array(ld.force) * self.fscale))
@@ -448,6 +453,10 @@ class _Compiled:
         return float(self.problem.rod.ei(sig * self.L)) / self.E
 
 
+#: an active set's identity: (active planes, ((sphere, mode), ...))
+_ActiveKey = tuple[tuple[int, ...], tuple[tuple[int, str], ...]]
+
+
 class _ActiveSet:
     """Which contacts are active and how (planes: force; spheres: force + interior/tip point)."""
 
@@ -457,7 +466,7 @@ class _ActiveSet:
         self.planes = tuple(sorted(planes))
         self.spheres = dict(sorted((spheres or {}).items()))
 
-    def key(self) -> tuple:
+    def key(self) -> _ActiveKey:
         return (self.planes, tuple(self.spheres.items()))
 
     def n_unknowns(self) -> int:
@@ -466,10 +475,14 @@ class _ActiveSet:
         )
 
 
-def _rhs_factory(c: _Compiled, npar: int):
+#: right-hand side of a shot: (sigma, state w, nu, dnu/dp) -> dw/dsigma
+_Rhs = Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray]
+
+
+def _rhs_factory(c: _Compiled, npar: int) -> _Rhs:
     e = c.e
 
-    def rhs(sig, w, nu, dnu):
+    def rhs(sig: float, w: FloatArray, nu: FloatArray, dnu: FloatArray) -> FloatArray:
         th, mu = w[2], w[3]
         ct, st = math.cos(th), math.sin(th)
         ei = e(sig)
@@ -493,15 +506,43 @@ class _Integration(Exception):
     pass
 
 
+#: what a shot gives: residual R, Jacobian dR/dp, trajectory (when dense), nu(L+), state w(L)
+_ShotOutcome = tuple[FloatArray, FloatArray, _Shot | None, FloatArray, FloatArray]
+
+
+@overload
 def _shoot(
     c: _Compiled,
     act: _ActiveSet,
-    p: np.ndarray,
+    p: FloatArray,
+    load: float,
+    rtol: float,
+    atol: float,
+    dense: Literal[False] = False,
+) -> tuple[FloatArray, FloatArray, None, FloatArray, FloatArray]: ...
+
+
+@overload
+def _shoot(
+    c: _Compiled,
+    act: _ActiveSet,
+    p: FloatArray,
+    load: float,
+    rtol: float,
+    atol: float,
+    dense: Literal[True],
+) -> tuple[FloatArray, FloatArray, _Shot, FloatArray, FloatArray]: ...
+
+
+def _shoot(
+    c: _Compiled,
+    act: _ActiveSet,
+    p: FloatArray,
     load: float,
     rtol: float,
     atol: float,
     dense: bool = False,
-):
+) -> _ShotOutcome:
     """Integrate with unknowns ``p``; return residual R, Jacobian dR/dp and the trajectory."""
     npar = p.size
     # unknown layout: [mu0, nu0x, nu0y, plane lambdas..., sphere (lambda[, sigma*])...]
@@ -551,7 +592,7 @@ def _shoot(
     else:
         w[2] = c.angle0 + (load * c.tau + mu0) / c.kb
         S[2, 0] = 1.0 / c.kb
-    residual_extra: list[tuple[int, float, np.ndarray]] = []  # (row order key, value, gradient)
+    residual_extra: list[tuple[int, float, FloatArray]] = []  # (row order key, value, gradient)
     rhs = _rhs_factory(c, npar)
     breaks = [0.0]
     sols = []
@@ -643,7 +684,7 @@ def _shoot(
     J[0] = S[3]
     J[1:3] = dnu
     # contact rows in a fixed order (unknown order): planes then spheres
-    rows: list[Any] = []
+    rows: list[tuple[int, float, FloatArray]] = []
     for i in act.planes:
         rows.extend(r for r in residual_extra if r[0] == i)
     for i in act.spheres:
@@ -658,14 +699,14 @@ def _shoot(
 def _newton(
     c: _Compiled,
     act: _ActiveSet,
-    p0: np.ndarray,
+    p0: FloatArray,
     load: float,
     *,
     tol: float,
     rtol: float,
     atol: float,
     maxiter: int,
-) -> tuple[np.ndarray, bool, int, float, str]:
+) -> tuple[FloatArray, bool, int, float, str]:
     p = p0.copy()
     try:
         R, J, *_ = _shoot(c, act, p, load, rtol, atol)
@@ -702,7 +743,7 @@ def _newton(
     return p, False, maxiter, fnorm, "Newton iteration limit reached"
 
 
-def _initial_guess(c: _Compiled, act: _ActiveSet, load: float) -> np.ndarray:
+def _initial_guess(c: _Compiled, act: _ActiveSet, load: float) -> FloatArray:
     """Small-deflection guess: resultant and base moment of the loads on the straight rod."""
     p = np.zeros(act.n_unknowns())
     nu = np.zeros(2)
@@ -719,7 +760,9 @@ def _initial_guess(c: _Compiled, act: _ActiveSet, load: float) -> np.ndarray:
     return p
 
 
-def _gap_report(c: _Compiled, shot: _Shot, p: np.ndarray, act: _ActiveSet):
+def _gap_report(
+    c: _Compiled, shot: _Shot, p: FloatArray, act: _ActiveSet
+) -> tuple[dict[int, tuple[float, float]], dict[int, tuple[float, float, str]]]:
     """Gaps of inactive contacts (nondim) and forces of active ones, with where they act."""
     gaps: dict[int, tuple[float, float]] = {}
     col = 3
@@ -744,7 +787,7 @@ def _gap_report(c: _Compiled, shot: _Shot, p: np.ndarray, act: _ActiveSet):
     return gaps, forces
 
 
-def _sphere_gap(c: _Compiled, shot: _Shot, ctr: np.ndarray, rad: float) -> tuple[float, float]:
+def _sphere_gap(c: _Compiled, shot: _Shot, ctr: FloatArray, rad: float) -> tuple[float, float]:
     """Smallest nondim distance |r(sigma) - c| - R over the rod and where it occurs."""
     grid = np.linspace(0.0, 1.0, 1025)
     r = shot.evaluate(grid * c.L)[:, :2] / c.L
@@ -763,7 +806,7 @@ def _sphere_gap(c: _Compiled, shot: _Shot, ctr: np.ndarray, rad: float) -> tuple
     return float(dist[k] - rad), float(grid[k])
 
 
-def _sample(c: _Compiled, shot: _Shot, n: int = 65) -> np.ndarray:
+def _sample(c: _Compiled, shot: _Shot, n: int = 65) -> FloatArray:
     """Scaled centre-line positions at ``n`` equally spaced arc lengths."""
     return shot.evaluate(np.linspace(0.0, c.L, n))[:, :2] / c.L
 
@@ -771,7 +814,7 @@ def _sample(c: _Compiled, shot: _Shot, n: int = 65) -> np.ndarray:
 def _solve_at_load(
     c: _Compiled,
     act: _ActiveSet,
-    p: np.ndarray,
+    p: FloatArray,
     load: float,
     *,
     tol: float,
@@ -781,8 +824,8 @@ def _solve_at_load(
     max_active_set_iter: int,
     gap_tol: float,
     max_penetration: float | None = None,
-    reference: np.ndarray | None = None,
-):
+    reference: FloatArray | None = None,
+) -> tuple[FloatArray, _ActiveSet, bool, int, float, str, int]:
     """Newton on the current active set, then fix the active set.
 
     Returns (p, act, ok, nit, fnorm, message, status).  With ``max_penetration`` set, a sphere
@@ -792,7 +835,7 @@ def _solve_at_load(
     samples of the previous step) bounds how far a step may move the rod when there are spheres.
     """
     nit_total = 0
-    seen: set = set()
+    seen: set[_ActiveKey] = set()
     sig_seed: float | None = None
     for _ in range(max_active_set_iter):
         p, ok, nit, fnorm, msg = _newton(
@@ -868,17 +911,17 @@ def _solve_at_load(
     return p, act, False, nit_total, math.inf, "active-set iteration limit reached", 3
 
 
-def _unloaded(c: _Compiled, n: int = 65) -> np.ndarray:
+def _unloaded(c: _Compiled, n: int = 65) -> FloatArray:
     """Scaled centre-line samples of the straight rod at its base rest angle."""
     sig = np.linspace(0.0, 1.0, n)
     return np.stack((sig * math.cos(c.angle0), sig * math.sin(c.angle0)), axis=-1)
 
 
 def _remap(
-    c: _Compiled, old: _ActiveSet, new: _ActiveSet, p: np.ndarray, sig_seed: float | None
-) -> np.ndarray:
+    c: _Compiled, old: _ActiveSet, new: _ActiveSet, p: FloatArray, sig_seed: float | None
+) -> FloatArray:
     """Carry unknowns over from one active set to another (new contacts start at zero force)."""
-    vals: dict[tuple, float] = {}
+    vals: dict[tuple[str, int], float] = {}
     col = 3
     for i in old.planes:
         vals[("pl", i)] = p[col]
@@ -905,7 +948,7 @@ def _remap(
 
 
 def solve_reference(
-    problem: ReferenceProblem | Rod | Mapping,
+    problem: ReferenceProblem | Rod | Mapping[str, Any],
     loads: Sequence[Load] = (),
     base: Base | None = None,
     *,
@@ -995,7 +1038,7 @@ def solve_reference(
         nit += n0
         if not ok0:
             return _failed(problem, status, f"unloaded rod: {msg}", nit, steps)
-        prev: tuple[float, np.ndarray] | None = None
+        prev: tuple[float, FloatArray] | None = None
         ref_pts = (
             _sample(c, _shoot(c, act, p, 0.0, rtol, atol, dense=True)[2]) if c.spheres else None
         )
@@ -1086,7 +1129,7 @@ def _make_result(
     c: _Compiled,
     problem: ReferenceProblem,
     act: _ActiveSet,
-    p: np.ndarray,
+    p: FloatArray,
     shot: _Shot,
     ok: bool,
     status: int,
@@ -1110,7 +1153,7 @@ def _make_result(
     col = 3
     for i in act.planes:
         cf[order[i]] = p[col] / c.fscale
-        cs[order[i]] = problem.loads[i].s
+        cs[order[i]] = cast(PlaneContact, problem.loads[i]).s  # act.planes index planes
         col += 1
     for i, mode in act.spheres.items():
         cf[order[i]] = p[col] / c.fscale
@@ -1140,7 +1183,7 @@ def _make_result(
 
 
 # ---------------------------------------------------------------------------------- scene files
-def problem_from_mapping(data: Mapping) -> ReferenceProblem:
+def problem_from_mapping(data: Mapping[str, Any]) -> ReferenceProblem:
     """Build a problem from a plain mapping (e.g. a YAML scene's ``reference`` section).
 
     Format::
