@@ -23,11 +23,14 @@ from typing import Any
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 import yaml
 
 from .errors import TrackerError
 
 __all__ = ["DISTORTION_MODELS", "CameraModel", "PlaneHomography"]
+
+FloatArray = npt.NDArray[np.float64]
 
 #: Distortion models understood, with the coefficient counts OpenCV accepts for each.
 DISTORTION_MODELS = {
@@ -37,7 +40,7 @@ DISTORTION_MODELS = {
 }
 
 
-def _matrix(name: str, value: Any, shape: tuple[int, int], source: str) -> np.ndarray:
+def _matrix(name: str, value: Any, shape: tuple[int, int], source: str) -> FloatArray:
     """A matrix from a ROS calibration YAML entry ({rows, cols, data}) or a flat list."""
     data = value.get("data") if isinstance(value, Mapping) else value
     try:
@@ -51,7 +54,7 @@ def _matrix(name: str, value: Any, shape: tuple[int, int], source: str) -> np.nd
     return arr
 
 
-def _as_points(uv: Any, name: str = "points") -> np.ndarray:
+def _as_points(uv: npt.ArrayLike, name: str = "points") -> FloatArray:
     pts = np.asarray(uv, dtype=float)
     if pts.ndim == 1 and pts.size == 2:
         pts = pts.reshape(1, 2)
@@ -75,7 +78,7 @@ class CameraModel:
 
     width: int
     height: int
-    K: np.ndarray
+    K: np.ndarray  # any numeric 3x3 (array-like); float64 after __post_init__
     D: np.ndarray = field(default_factory=lambda: np.zeros(5))
     distortion_model: str = "plumb_bob"
     camera_name: str = "finray_camera"
@@ -182,14 +185,14 @@ class CameraModel:
 
     # ------------------------------------------------------------------ export
     @property
-    def projection(self) -> np.ndarray:
+    def projection(self) -> FloatArray:
         """3x4 projection matrix of the raw camera, [K | 0] (monocular, no rectification)."""
         return np.hstack((self.K, np.zeros((3, 1))))
 
     def to_dict(self) -> dict[str, Any]:
         """The ROS ``camera_calibration`` YAML structure."""
 
-        def mat(a: np.ndarray) -> dict[str, Any]:
+        def mat(a: FloatArray) -> dict[str, Any]:
             a = np.atleast_2d(a)
             return {
                 "rows": int(a.shape[0]),
@@ -232,7 +235,9 @@ class CameraModel:
     def has_distortion(self) -> bool:
         return bool(np.any(self.D != 0.0))
 
-    def undistort_pixels(self, uv: Any, *, max_iter: int = 50, eps: float = 1e-10) -> np.ndarray:
+    def undistort_pixels(
+        self, uv: npt.ArrayLike, *, max_iter: int = 50, eps: float = 1e-10
+    ) -> FloatArray:
         """Raw (distorted) pixel coordinates (N, 2) -> ideal pinhole pixel coordinates (N, 2).
 
         ``max_iter`` and ``eps`` (normalised-coordinate tolerance) set the iterative inversion of
@@ -258,7 +263,7 @@ class CameraModel:
         out[ok] = dst.reshape(-1, 2)
         return out
 
-    def distort_pixels(self, uv: Any) -> np.ndarray:
+    def distort_pixels(self, uv: npt.ArrayLike) -> FloatArray:
         """Ideal pinhole pixel coordinates (N, 2) -> raw (distorted) pixel coordinates (N, 2)."""
         pts = _as_points(uv, "uv")
         if not self.has_distortion:
@@ -271,7 +276,7 @@ class CameraModel:
             img, _ = cv2.fisheye.projectPoints(obj, zero, zero, self.K, self.D)
         else:
             img, _ = cv2.projectPoints(obj, zero, zero, self.K, self.D)
-        return img.reshape(-1, 2)
+        return np.asarray(img, dtype=np.float64).reshape(-1, 2)  # float64 like obj: no copy
 
 
 @dataclass(frozen=True)
@@ -286,10 +291,11 @@ class PlaneHomography:
         rms_error: RMS residual of the calibration points in the plane [m] (NaN if unknown).
     """
 
-    H: np.ndarray
+    H: np.ndarray  # any numeric 3x3 (array-like); float64 after __post_init__
     frame_id: str = "finray_base"
     image_frame_id: str = "finray_camera"
     rms_error: float = float("nan")
+    _Hinv: FloatArray = field(init=False, repr=False, compare=False)  # set in __post_init__
 
     def __post_init__(self) -> None:
         H = np.array(self.H, dtype=float).reshape(3, 3)
@@ -306,7 +312,12 @@ class PlaneHomography:
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_points(
-        cls, image_uv: Any, plane_xy: Any, *, ransac_threshold: float | None = None, **kwargs: Any
+        cls,
+        image_uv: npt.ArrayLike,
+        plane_xy: npt.ArrayLike,
+        *,
+        ransac_threshold: float | None = None,
+        **kwargs: Any,
     ) -> PlaneHomography:
         """Least-squares (or RANSAC, threshold in metres) homography through >= 4
         correspondences."""
@@ -386,40 +397,41 @@ class PlaneHomography:
 
     # ------------------------------------------------------------------ maps
     @property
-    def inverse(self) -> np.ndarray:
+    def inverse(self) -> FloatArray:
         """Plane -> image homography."""
-        return self._Hinv  # type: ignore[attr-defined]
+        return self._Hinv
 
     @staticmethod
-    def _apply(M: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        w = pts @ M[2, :2] + M[2, 2]
+    def _apply(M: FloatArray, pts: FloatArray) -> FloatArray:
+        w: FloatArray = pts @ M[2, :2] + M[2, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             return (pts @ M[:2, :2].T + M[:2, 2]) / w[:, None]
 
-    def image_to_plane(self, uv: Any) -> np.ndarray:
+    def image_to_plane(self, uv: npt.ArrayLike) -> FloatArray:
         """Undistorted pixels (N, 2) -> plane points (N, 2) [m]."""
         return self._apply(self.H, _as_points(uv, "uv"))
 
-    def plane_to_image(self, xy: Any) -> np.ndarray:
+    def plane_to_image(self, xy: npt.ArrayLike) -> FloatArray:
         """Plane points (N, 2) [m] -> undistorted pixels (N, 2)."""
         return self._apply(self.inverse, _as_points(xy, "xy"))
 
-    def jacobian(self, uv: Any) -> np.ndarray:
+    def jacobian(self, uv: npt.ArrayLike) -> FloatArray:
         """d(x, y)/d(u, v) at each pixel, shape (N, 2, 2) [m/px]."""
         pts = _as_points(uv, "uv")
-        H = self.H
-        w = pts @ H[2, :2] + H[2, 2]
+        H: FloatArray = self.H
+        w: FloatArray = pts @ H[2, :2] + H[2, 2]
         num = pts @ H[:2, :2].T + H[:2, 2]
         # d(num/w) = (H[:2,:2] w - num h2^T) / w^2
         return (H[None, :2, :2] * w[:, None, None] - num[:, :, None] * H[None, 2, None, :2]) / (
             w**2
         )[:, None, None]
 
-    def metres_per_pixel(self, uv: Any) -> np.ndarray:
+    def metres_per_pixel(self, uv: npt.ArrayLike) -> FloatArray:
         """Local scale sqrt(|det J|) of the map at each pixel [m/px]."""
-        return np.sqrt(np.abs(np.linalg.det(self.jacobian(uv))))
+        det: FloatArray = np.linalg.det(self.jacobian(uv))
+        return np.sqrt(np.abs(det))
 
-    def is_right_handed(self, uv: Any = (0.0, 0.0)) -> bool:
+    def is_right_handed(self, uv: npt.ArrayLike = (0.0, 0.0)) -> bool:
         """True when the plane's z axis points towards the camera (det J < 0 in image
         coordinates)."""
         return bool(np.linalg.det(self.jacobian(uv))[0] < 0)
