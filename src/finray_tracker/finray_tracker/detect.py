@@ -27,6 +27,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from .errors import TrackerError
 
@@ -45,6 +46,9 @@ __all__ = [
 #: A region of interest: (x0, y0, x1, y1), half-open pixel bounds.
 Roi = tuple[int, int, int, int]
 
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int_]
+
 
 @dataclass
 class Detections:
@@ -58,11 +62,11 @@ class Detections:
         corners: (K, 4, 2) ArUco corners (TL, TR, BR, BL of the tag) or None for dots.
     """
 
-    uv: np.ndarray
-    confidence: np.ndarray
-    area: np.ndarray
-    ids: np.ndarray
-    corners: np.ndarray | None = None
+    uv: FloatArray
+    confidence: FloatArray
+    area: FloatArray
+    ids: IntArray
+    corners: FloatArray | None = None
 
     @classmethod
     def empty(cls, with_corners: bool = False) -> Detections:
@@ -75,9 +79,9 @@ class Detections:
         )
 
     def __len__(self) -> int:
-        return self.uv.shape[0]
+        return int(self.uv.shape[0])
 
-    def select(self, keep: np.ndarray) -> Detections:
+    def select(self, keep: npt.NDArray[np.bool_]) -> Detections:
         return Detections(
             self.uv[keep],
             self.confidence[keep],
@@ -126,7 +130,7 @@ def merge_rois(rois: Sequence[Roi], shape: tuple[int, int]) -> list[Roi]:
             else:
                 out.append(b)
         boxes = out
-    return [tuple(b) for b in boxes]  # type: ignore[misc]
+    return [(b[0], b[1], b[2], b[3]) for b in boxes]
 
 
 @dataclass(frozen=True)
@@ -306,7 +310,9 @@ class DotDetector:
         y: int,
         bw: int,
         bh: int,
-    ):
+    ) -> tuple[float, float, float, float] | None:
+        """(u, v, area, roundness) of the blob ``contour`` (bounding box x, y, bw, bh), None if it
+        has no positive colour score."""
         pad = self.params.pad
         hh, ww = img.shape[:2]
         x0, y0 = max(0, x - pad), max(0, y - pad)
@@ -356,7 +362,7 @@ def aruco_available() -> bool:
     return hasattr(cv2, "aruco") and hasattr(cv2.aruco, "ArucoDetector")
 
 
-def _aruco_dictionary(name: str):
+def _aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
     if not aruco_available():
         raise TrackerError(
             f"ArUco markers need OpenCV >= 4.7 (cv2.aruco.ArucoDetector); this is OpenCV "
@@ -381,14 +387,14 @@ ARUCO_REFINEMENT = {"lines": 0.0, "apriltag": 0.5, "subpix": 0.0, "contour": 0.0
 
 def refine_square_corners(
     gray: np.ndarray,
-    corners: np.ndarray,
+    corners: npt.ArrayLike,
     *,
     half: float = 2.5,
     step: float = 0.5,
     samples: int = 12,
     margin: float = 0.18,
     max_shift: float = 1.5,
-) -> np.ndarray:
+) -> FloatArray:
     """Sub-pixel corners of dark squares on a light surround (ArUco tags' black borders).
 
     Each edge is sampled at ``samples`` points away from the corners (``margin`` of its length at
@@ -495,14 +501,14 @@ class ArucoMarkerDetector:
                     int(b[:, 3].max()),
                 )
                 gray = gray[oy:y1, ox:x1]
-        corners, ids, conf, _ = self._detector.detectMarkersWithConfidence(gray)
-        if ids is None or len(ids) == 0:
+        corners, found_ids, conf, _ = self._detector.detectMarkersWithConfidence(gray)
+        if found_ids is None or len(found_ids) == 0:
             return Detections.empty(with_corners=True)
         cs = np.asarray(corners, dtype=float).reshape(-1, 4, 2)
         if self._lines:
             cs = refine_square_corners(gray, cs)
         cs = cs + np.array([ox, oy], dtype=float) - self._offset
-        ids = np.asarray(ids, dtype=int).reshape(-1)
+        ids = np.asarray(found_ids, dtype=int).reshape(-1)
         conf = (
             np.clip(np.asarray(conf, dtype=float).reshape(-1), 0.0, 1.0)
             if conf is not None
@@ -520,12 +526,14 @@ class ArucoMarkerDetector:
         return Detections(centre, conf, area, ids, cs)
 
 
-def _diagonal_crossing(c: np.ndarray) -> np.ndarray:
+def _diagonal_crossing(c: FloatArray) -> FloatArray:
     """Intersection of the diagonals TL-BR and TR-BL of a quadrilateral (the projected centre)."""
     p, r = c[0], c[2] - c[0]
     q, s = c[1], c[3] - c[1]
     den = r[0] * s[1] - r[1] * s[0]
     if abs(den) < 1e-12:
-        return c.mean(axis=0)
+        centre: FloatArray = c.mean(axis=0)
+        return centre
     t = ((q - p)[0] * s[1] - (q - p)[1] * s[0]) / den
-    return p + t * r
+    crossing: FloatArray = p + t * r
+    return crossing
