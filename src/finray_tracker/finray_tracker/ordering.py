@@ -26,13 +26,20 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, SupportsIndex
+from typing import Any, SupportsIndex, overload
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
 
 from .angles import MarkerLayout, estimate_link_angles
 from .errors import TrackerError
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int_]
+BoolArray = npt.NDArray[np.bool_]
+#: :meth:`MarkerTrack.snapshot`: positions, velocities, ages, initialised, joint angles
+TrackState = tuple[FloatArray, FloatArray, IntArray, bool, FloatArray]
 
 __all__ = ["MarkerOrderer", "MarkerTrack", "OrderingParams", "OrderingResult"]
 
@@ -93,18 +100,21 @@ class OrderingResult:
         reinitialised: the chain walk ran (no usable track).
     """
 
-    assignment: np.ndarray
+    assignment: IntArray
     cost: float
     reinitialised: bool = False
 
     @property
-    def visible(self) -> np.ndarray:
+    def visible(self) -> BoolArray:
         return self.assignment >= 0
 
 
-def _turn(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
-    """Signed angle from direction d1 to d2 (broadcasting over leading axes)."""
-    return np.arctan2(d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0], np.sum(d1 * d2, axis=-1))
+def _turn(d1: FloatArray, d2: FloatArray) -> FloatArray:
+    """Signed angle from direction d1 to d2 (broadcasting over leading axes; 0-d for one pair)."""
+    return np.asarray(
+        np.arctan2(d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0], np.sum(d1 * d2, axis=-1)),
+        dtype=np.float64,
+    )
 
 
 class MarkerOrderer:
@@ -158,34 +168,52 @@ class MarkerOrderer:
                         t = _turn(seg1, seg2)
                         self.t_lo[i, j, k], self.t_hi[i, j, k] = t.min(), t.max()
 
+    @overload
+    def pair_ok(self, k: SupportsIndex, j: SupportsIndex, dist: FloatArray) -> BoolArray: ...
+    @overload
     def pair_ok(
-        self, k: SupportsIndex, j: SupportsIndex, dist: np.ndarray | np.floating[Any] | float
-    ) -> np.ndarray:
-        """Distances between markers k < j that the chain allows (within tolerance)."""
+        self, k: SupportsIndex, j: SupportsIndex, dist: np.floating[Any] | float
+    ) -> np.bool_: ...
+    def pair_ok(
+        self, k: SupportsIndex, j: SupportsIndex, dist: FloatArray | np.floating[Any] | float
+    ) -> BoolArray | np.bool_:
+        """Distances between markers k < j that the chain allows (within tolerance); a scalar for
+        one distance."""
         tol = self.params.distance_tolerance
-        return (dist >= self.d_lo[k, j] - tol) & (dist <= self.d_hi[k, j] + tol)
+        allowed: BoolArray | np.bool_ = (dist >= self.d_lo[k, j] - tol) & (
+            dist <= self.d_hi[k, j] + tol
+        )
+        return allowed
 
+    @overload
+    def pair_cost(self, k: SupportsIndex, j: SupportsIndex, dist: FloatArray) -> FloatArray: ...
+    @overload
     def pair_cost(
-        self, k: SupportsIndex, j: SupportsIndex, dist: np.ndarray | np.floating[Any] | float
-    ) -> np.ndarray:
-        """Squared normalised excess of a distance outside the pair's interval (0 inside)."""
+        self, k: SupportsIndex, j: SupportsIndex, dist: np.floating[Any] | float
+    ) -> np.float64: ...
+    def pair_cost(
+        self, k: SupportsIndex, j: SupportsIndex, dist: FloatArray | np.floating[Any] | float
+    ) -> FloatArray | np.float64:
+        """Squared normalised excess of a distance outside the pair's interval (0 inside); a
+        scalar for one distance."""
         tol = self.params.distance_tolerance
         ex = np.maximum(self.d_lo[k, j] - dist, 0.0) + np.maximum(dist - self.d_hi[k, j], 0.0)
-        return (ex / tol) ** 2
+        excess: FloatArray | np.float64 = (ex / tol) ** 2
+        return excess
 
-    def absolute_ok(self, k: SupportsIndex, xy: np.ndarray) -> np.ndarray:
-        """Positions (..., 2) marker k can reach about the fixed joint 1."""
+    def absolute_ok(self, k: SupportsIndex, xy: FloatArray) -> BoolArray | np.bool_:
+        """Positions (..., 2) marker k can reach about the fixed joint 1 (a scalar for one)."""
         tol = self.params.distance_tolerance
         d = xy - self.pivot
         r = np.linalg.norm(d, axis=-1)
-        ok = (r >= self.r_lo[k] - tol) & (r <= self.r_hi[k] + tol)
+        ok: BoolArray | np.bool_ = (r >= self.r_lo[k] - tol) & (r <= self.r_hi[k] + tol)
         if self.a_valid[k]:
             a = np.arctan2(d[..., 1], d[..., 0])
             slack = tol / max(self.r_lo[k], 1e-9) + self.params.turn_tolerance
             ok &= (a >= self.a_lo[k] - slack) & (a <= self.a_hi[k] + slack)
         return ok
 
-    def turn_ok(self, i: int, j: int, k: int, t: np.ndarray) -> np.ndarray:
+    def turn_ok(self, i: int, j: int, k: int, t: FloatArray) -> BoolArray:
         key = (i, j, k)
         if key not in self.t_lo:
             return np.ones_like(t, dtype=bool)
@@ -193,7 +221,7 @@ class MarkerOrderer:
         return (t >= self.t_lo[key] - tol) & (t <= self.t_hi[key] + tol)
 
     # ------------------------------------------------------------------ chain walk
-    def order(self, xy: Any, confidence: Any = None) -> OrderingResult:
+    def order(self, xy: npt.ArrayLike, confidence: npt.ArrayLike | None = None) -> OrderingResult:
         """Assign unordered plane detections (K, 2) to the markers, base to tip."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         Kd = xy.shape[0]
@@ -201,7 +229,7 @@ class MarkerOrderer:
         conf = np.ones(Kd) if confidence is None else np.asarray(confidence, float).reshape(Kd)
         p = self.params
         if Kd == 0:
-            return OrderingResult(np.full(M, -1), p.missing_cost * M, True)
+            return OrderingResult(np.full(M, -1, dtype=np.int_), p.missing_cost * M, True)
         absok = np.stack([self.absolute_ok(k, xy) for k in range(M)])  # (M, K)
         # state: (cost, assignment tuple, used bitmask, last marker, prev marker (before last))
         beam: list[tuple[float, tuple[int, ...], int, int, int, int]] = [(0.0, (), 0, -1, -1, 0)]
@@ -234,7 +262,7 @@ class MarkerOrderer:
             beam = new[: p.beam_width]
         best = min(beam, key=lambda s: s[0]) if beam else None
         if best is None or len(best[1]) < M:
-            padded = np.full(M, -1)
+            padded = np.full(M, -1, dtype=np.int_)
             if best is not None:
                 padded[: len(best[1])] = best[1]
             cost = (
@@ -245,14 +273,14 @@ class MarkerOrderer:
             return OrderingResult(padded, cost, True)
         return OrderingResult(np.array(best[1], dtype=int), best[0], True)
 
-    def consistent(self, xy_markers: np.ndarray) -> np.ndarray:
+    def consistent(self, xy_markers: FloatArray) -> BoolArray:
         """Markers (M, 2; NaN = missing) that agree with their visible neighbours' geometry.
 
         Repeatedly drops the marker involved in most violations until no pair or turn check fails;
         returns the boolean mask of markers kept.
         """
         M = self.layout.n_markers
-        keep = np.all(np.isfinite(xy_markers), axis=1)
+        keep: BoolArray = np.all(np.isfinite(xy_markers), axis=1)
         for k in np.flatnonzero(keep):
             if not self.absolute_ok(k, xy_markers[k]):
                 keep[k] = False
@@ -306,7 +334,7 @@ class MarkerTrack:
         self.age[:] = 0
         self.initialised = False
 
-    def snapshot(self) -> tuple:
+    def snapshot(self) -> TrackState:
         """The track state, for :meth:`restore`."""
         return (
             self.position.copy(),
@@ -316,37 +344,42 @@ class MarkerTrack:
             self.theta.copy(),
         )
 
-    def restore(self, state: tuple) -> None:
+    def restore(self, state: TrackState) -> None:
         pos, vel, age, init, theta = state
         self.position[:], self.velocity[:], self.age[:] = pos, vel, age
         self.initialised, self.theta = init, theta.copy()
 
-    def predict(self) -> np.ndarray | None:
+    def predict(self) -> FloatArray | None:
         """Predicted plane positions (M, 2) of the markers in the next frame (None before the
         first): constant velocity for markers seen in the last frame, the chain at the held joint
         angles for the others (dot layouts)."""
         if not self.initialised:
             return None
-        pred = self.position + self.velocity * (self.age[:, None] + 1)
+        pred: FloatArray = self.position + self.velocity * (self.age[:, None] + 1)
         lost = self.age > 0
         if self.layout.kind == "dot" and lost.any() and not lost.all():
             last = np.where(lost[:, None], np.nan, self.position)
             pred[lost] = self.model_prediction(last)[0][lost]
         return pred
 
-    def gate(self) -> np.ndarray:
+    def gate(self) -> FloatArray:
         """Per-marker association gate [m] for markers tracked in the last frame (around their
         constant-velocity prediction, so it bounds the change of velocity, not the velocity)."""
         return np.full(self.layout.n_markers, self.params.gate)
 
-    def reacquire_gate(self) -> np.ndarray:
+    def reacquire_gate(self) -> FloatArray:
         """Per-marker gate [m] around the chain prediction (:meth:`model_prediction`) of a lost
         marker: its error is that of one held joint angle, so it starts small and grows while the
         marker stays unseen (this frame counts as one more)."""
         p = self.params
         return np.minimum(p.reacquire_gate + p.reacquire_growth * self.age, 2.0 * p.gate)
 
-    def update(self, xy: Any, confidence: Any = None, ids: Any = None) -> OrderingResult:
+    def update(
+        self,
+        xy: npt.ArrayLike,
+        confidence: npt.ArrayLike | None = None,
+        ids: npt.ArrayLike | None = None,
+    ) -> OrderingResult:
         """Associate this frame's plane detections (K, 2) with the markers.
 
         With ``ids`` (ArUco ids, one per detection) the identity is given by the layout's
@@ -358,7 +391,7 @@ class MarkerTrack:
         M = self.layout.n_markers
         if ids is not None and self.layout.kind == "aruco":
             lookup = {m.aruco_id: k for k, m in enumerate(self.layout.markers)}
-            asg = np.full(M, -1)
+            asg = np.full(M, -1, dtype=np.int_)
             for di, i in enumerate(np.asarray(ids).reshape(-1)):
                 k = lookup.get(int(i))
                 if k is not None:
@@ -391,14 +424,14 @@ class MarkerTrack:
         return result
 
     def _associate(
-        self, xy: np.ndarray, conf: np.ndarray, pred: np.ndarray
+        self, xy: FloatArray, conf: FloatArray, pred: FloatArray
     ) -> tuple[OrderingResult, int]:
         """Gated assignment of the markers seen in the last frame, then re-acquisition of the
         others.
 
         Returns the result and how many markers seen in the last frame the gated assignment lost."""
         M, Kd = self.layout.n_markers, xy.shape[0]
-        asg = np.full(M, -1)
+        asg = np.full(M, -1, dtype=np.int_)
         recent = (self.age == 0) & np.all(np.isfinite(pred), axis=1)
         if Kd and recent.any():
             dist = np.linalg.norm(pred[:, None, :] - xy[None, :, :], axis=-1)
@@ -414,7 +447,7 @@ class MarkerTrack:
             asg = self._reacquire(xy, conf, asg)
         return OrderingResult(asg, float(self.params.missing_cost * np.sum(asg < 0)), False), n_lost
 
-    def model_prediction(self, xy_markers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def model_prediction(self, xy_markers: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Where every marker should be, given this frame's visible markers (M, 2; NaN = missing).
 
         Links measured now keep their orientation; the others follow their proximal neighbour
@@ -442,7 +475,7 @@ class MarkerTrack:
             model = out
         return model, theta
 
-    def _validate(self, xy: np.ndarray, asg: np.ndarray) -> np.ndarray:
+    def _validate(self, xy: FloatArray, asg: IntArray) -> IntArray:
         pts = np.full((self.layout.n_markers, 2), np.nan)
         vis = asg >= 0
         pts[vis] = xy[asg[vis]]
@@ -451,7 +484,7 @@ class MarkerTrack:
         out[~keep] = -1
         return out
 
-    def _reacquire(self, xy: np.ndarray, conf: np.ndarray, asg: np.ndarray) -> np.ndarray:
+    def _reacquire(self, xy: FloatArray, conf: FloatArray, asg: IntArray) -> IntArray:
         """Give missing markers an unused detection consistent with their visible neighbours and
         close to where the chain puts them (:meth:`model_prediction`)."""
         orderer = self.orderer
@@ -496,7 +529,7 @@ class MarkerTrack:
                 model = None
         return asg
 
-    def _commit(self, xy: np.ndarray, asg: np.ndarray) -> None:
+    def _commit(self, xy: FloatArray, asg: IntArray) -> None:
         vis = asg >= 0
         if vis.any() and self.layout.kind == "dot":
             pts = np.full((self.layout.n_markers, 2), np.nan)
