@@ -297,7 +297,7 @@ def _value(sig: Any, t: float) -> float:
     return sig.value if type(sig) is Constant else float(sig(t))
 
 
-def _load_link(load: Any) -> int | None:
+def _load_link(load: object) -> int | None:
     """The highest link a load acts on, or None when it can act on any link (a sphere)."""
     if isinstance(load, _loads.PenaltyContact):
         return _load_link(load.contact)

@@ -432,7 +432,7 @@ _ORDERS = {"paper": 1, "hencky": 2}
 
 def select_elements(
     rod: el.Rod,
-    items: Sequence[Any] = (),
+    items: Sequence[el.Load] = (),
     base: el.Base | None = None,
     *,
     accuracy: float = 0.01,
