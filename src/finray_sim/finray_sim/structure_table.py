@@ -350,7 +350,15 @@ def build_table(
 
 
 def _progress_bar(total: int, enabled: bool) -> Any:
+    """A tqdm bar on a terminal; in a log (not a terminal) one line instead of the bar."""
     if not enabled:
+        return None
+    if not sys.stderr.isatty():
+        print(
+            f"structure table: building {total + 1} stops (fast beam model) ...",
+            file=sys.stderr,
+            flush=True,
+        )
         return None
     from tqdm import tqdm
 
