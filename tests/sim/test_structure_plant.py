@@ -47,9 +47,15 @@ SMALL = TableSettings(delta_max=0.2, stops=5, min_torque=0.1)
 
 
 @pytest.fixture(scope="module")
-def table(tmp_path_factory) -> StructureTable:
-    """The rig's table (default settings), built once for this module."""
-    return load_table(SPEC, directory=tmp_path_factory.mktemp("cache"), progress=False)
+def cache(tmp_path_factory) -> Path:
+    """This module's table cache (the rig's table is built into it once)."""
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def table(cache) -> StructureTable:
+    """The rig's table (default settings)."""
+    return load_table(SPEC, directory=cache, progress=False)
 
 
 def _direct(delta: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
@@ -281,8 +287,9 @@ def test_frem_plant_keeps_todays_behaviour() -> None:
     assert np.allclose(pose.markers, plant.chain.joint_positions(theta))
 
 
-def test_structure_plant_from_the_shipped_scene(tmp_path) -> None:
-    plant = structure_plant_from_scene("load_cell_test", cache_dir=tmp_path, progress=False)
+def test_structure_plant_from_the_shipped_scene(table, cache) -> None:
+    plant = structure_plant_from_scene("load_cell_test", cache_dir=cache, progress=False)
+    assert np.array_equal(plant.table.force, table.force)  # the scene names the same table
     assert plant.relaxation_time == pytest.approx(0.090 / 0.897)  # the scene chain's c1/k1
     assert plant.table.key == table_key(SPEC, TableSettings())
 
