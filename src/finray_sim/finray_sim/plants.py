@@ -188,6 +188,7 @@ class StructurePlant:
             table.widths,
             table.row(table.markers, i, w),
             np.zeros(2),
+            kinds=table.kinds,
         )
 
 
