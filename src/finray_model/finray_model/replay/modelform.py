@@ -79,6 +79,7 @@ class ModelForm:
         truth_angles: mean tracked link angles over the hold frames (N,) [rad] (NaN: not
             tracked).
         truth_force: mean load-cell force over the hold readings [N] (NaN: no load cell).
+        truth_frames, truth_readings: tracker frames and load-cell readings averaged.
         rows: one per FREM source, in the order given.
         window: which samples are the hold.
         threshold: the fraction above which a finding says the FREM cannot follow.
@@ -368,8 +369,3 @@ def merge_results(results: Sequence[ReplayResult]) -> ReplayResult:
         warnings,
         options,
     )
-
-
-def source_of(res: ReplayResult) -> Mapping[str, str]:
-    """Run key -> FREM source of every run."""
-    return {r.key: r.frem for r in res.runs}
