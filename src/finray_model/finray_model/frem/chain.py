@@ -70,26 +70,91 @@ def _as_positive_array(
     return arr
 
 
+def _check_stiffness_matrix(matrix: ArrayLike, n: int) -> np.ndarray:
+    """A coupled joint stiffness: (N, N), finite, symmetric (to 1e-9 of its largest entry; then
+    made exactly symmetric), positive semi-definite with the null space of its free hinges only:
+    the joints whose row (and column) is zero are free hinges (as k_j = 0 of a diagonal chain),
+    the others' block must be positive definite (Cholesky)."""
+    k = np.array(matrix, dtype=float)
+    if k.shape != (n, n):
+        raise ChainError(f"stiffness_matrix must be {n} x {n} (one row per joint), got {k.shape}")
+    if not np.all(np.isfinite(k)):
+        raise ChainError("stiffness_matrix must be finite")
+    scale = float(np.max(np.abs(k)))
+    if scale == 0.0:
+        raise ChainError("stiffness_matrix must not be zero")
+    asym = float(np.max(np.abs(k - k.T)))
+    if asym > 1e-9 * scale:
+        raise ChainError(
+            f"stiffness_matrix must be symmetric (a conservative spring), largest |K - K^T| "
+            f"{asym:.3g} N m/rad"
+        )
+    k = 0.5 * (k + k.T)
+    free = np.all(k == 0.0, axis=1)
+    kept = k[np.ix_(~free, ~free)]
+    try:
+        np.linalg.cholesky(kept)
+    except np.linalg.LinAlgError:
+        low = float(np.linalg.eigvalsh(kept)[0])
+        raise ChainError(
+            f"stiffness_matrix must be positive definite (a stable spring; zero rows and columns "
+            f"are free hinges), its smallest eigenvalue is {low:.3g} N m/rad"
+        ) from None
+    k.setflags(write=False)
+    return k
+
+
 @dataclass(frozen=True)
 class Chain:
     """A planar chain of N rigid links joined by N torsional spring-damper joints.
 
     Attributes:
         lengths: link lengths a_1..a_N [m] (link i from joint i to joint i+1 / the tip).
-        stiffness: joint stiffnesses k_1..k_N [N m/rad]; zero is allowed (a free hinge).
+        stiffness: joint stiffnesses k_1..k_N [N m/rad]; zero is allowed (a free hinge).  For a
+            coupled chain the diagonal of ``stiffness_matrix`` (None: taken from it).
         damping: joint damping c_1..c_N [N m s/rad]; zero is allowed.
         base_offset: a_0, distance from the frame origin to joint 1 along x [m].
+        stiffness_matrix: None (the paper's diag(k)), or a coupled joint stiffness K (N, N),
+            symmetric positive definite except for free-hinge rows: the spring moments are
+            K theta (docs/frem_coupled.md).
+        motor_vector: None (e_1: the motor torque acts on joint 1 only, as in the paper) or b
+            (N,) with b_1 = 1: the generalised force of a unit motor torque, tau b (a structure
+            condensed onto a free hub, docs/frem_coupled.md).
     """
 
     lengths: np.ndarray
-    stiffness: np.ndarray
-    damping: np.ndarray = field(default=None)  # type: ignore[arg-type]  # None: zeros, set below
+    stiffness: np.ndarray = field(default=None)  # type: ignore[assignment]  # None: diag(K)
+    damping: np.ndarray = field(default=None)  # type: ignore[assignment]  # None: zeros, set below
     base_offset: float = 0.0
+    stiffness_matrix: np.ndarray | None = None
+    motor_vector: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         lengths = _as_positive_array("lengths", self.lengths)
         n = lengths.size
+        matrix = None
+        if self.stiffness_matrix is not None:
+            matrix = _check_stiffness_matrix(self.stiffness_matrix, n)
+            if self.stiffness is None:
+                object.__setattr__(self, "stiffness", np.diag(matrix).copy())
+            elif not np.array_equal(np.asarray(self.stiffness, dtype=float), np.diag(matrix)):
+                raise ChainError("stiffness must be the diagonal of stiffness_matrix (or None)")
+        elif self.stiffness is None:
+            raise ChainError("a chain needs stiffness (or stiffness_matrix)")
         stiffness = _as_positive_array("stiffness", self.stiffness, n, allow_zero=True)
+        motor = None
+        if self.motor_vector is not None:
+            motor = np.array(self.motor_vector, dtype=float).reshape(-1)
+            if motor.size != n or not np.all(np.isfinite(motor)) or motor[0] != 1.0:
+                raise ChainError(
+                    f"motor_vector must be {n} finite entries with b_1 = 1, got {self.motor_vector}"
+                )
+            if np.all(motor[1:] == 0.0):
+                motor = None
+            else:
+                motor.setflags(write=False)
+        object.__setattr__(self, "stiffness_matrix", matrix)
+        object.__setattr__(self, "motor_vector", motor)
         damping = np.zeros(n) if self.damping is None else self.damping
         damping = _as_positive_array("damping", damping, n, allow_zero=True)
         if not np.isfinite(self.base_offset) or self.base_offset < 0:
@@ -124,6 +189,28 @@ class Chain:
         )
 
     # ------------------------------------------------------------------ properties
+    @property
+    def coupled(self) -> bool:
+        """True for a chain with a coupled stiffness matrix or a motor vector (not the paper's
+        diagonal springs with the motor on joint 1)."""
+        return self.stiffness_matrix is not None or self.motor_vector is not None
+
+    @property
+    def stiffness_dense(self) -> np.ndarray:
+        """K (N, N): ``stiffness_matrix`` or diag(``stiffness``)."""
+        if self.stiffness_matrix is not None:
+            return self.stiffness_matrix
+        return np.diag(self.stiffness)
+
+    @property
+    def motor_generalised_force(self) -> np.ndarray:
+        """b (N,): the generalised force of a unit motor torque (e_1 unless ``motor_vector``)."""
+        if self.motor_vector is not None:
+            return self.motor_vector
+        b = np.zeros(self.n)
+        b[0] = 1.0
+        return b
+
     @property
     def n(self) -> int:
         """Number of joints (= number of links)."""

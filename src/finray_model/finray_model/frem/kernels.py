@@ -317,10 +317,24 @@ def load_eval(
 
 
 @compiled
+def spring_moment(k: np.ndarray, kc: np.ndarray, theta: np.ndarray, j: int) -> float:
+    """(K theta)_j: k_j theta_j, or row j of a coupled chain's dense K times theta (the same
+    number for a diagonal ``kc``: the off-diagonal terms add exact zeros)."""
+    if kc.shape[0] == 0:
+        return float(k[j] * theta[j])
+    acc = 0.0
+    for i in range(theta.size):
+        acc += kc[j, i] * theta[i]
+    return acc
+
+
+@compiled
 def assemble(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -336,8 +350,12 @@ def assemble(
 ) -> None:
     """Residual R = K theta - Q (eqs. 17, 18, 27) and, if ``tangent``, T = dR/dtheta = K - dQ.
 
-    Loads are scaled by the load factor ``lf``; closed contacts add lam_c grad g_c; G (nc, N)
-    receives every contact's gap gradient and ``info`` its [gap, link, offset, p, n].
+    K is diag(``k``), or the dense (N, N) ``kc`` of a coupled chain (``kc`` of shape (0, 0):
+    diagonal); ``mv`` (N,) (or empty) adds tau (b - e_1) to the motor's generalised force, tau
+    the joint torque of load row 0 (the motor, by the statics' packing) and b the chain's motor
+    vector (docs/frem_coupled.md).  Loads are scaled by the load factor ``lf``; closed contacts
+    add lam_c grad g_c; G (nc, N) receives every contact's gap gradient and ``info`` its [gap,
+    link, offset, p, n].
     """
     n = lengths.size
     nl = loads.shape[0]
@@ -372,13 +390,26 @@ def assemble(
             tangent,
             info[c],
         )
-    for j in range(n):
-        R[j] = k[j] * theta[j] - Q[j]
-    if tangent:
+    if kc.shape[0] == n:
+        tau = 0.0
+        if mv.size == n and nl > 0:
+            tau = lf * loads[0, 3]
         for j in range(n):
-            for i in range(n):
-                T[j, i] = -T[j, i]
-            T[j, j] += k[j]
+            R[j] = spring_moment(k, kc, theta, j) - Q[j]
+            if tau != 0.0:
+                R[j] -= tau * mv[j]
+        if tangent:
+            for j in range(n):
+                for i in range(n):
+                    T[j, i] = kc[j, i] - T[j, i]
+    else:
+        for j in range(n):
+            R[j] = k[j] * theta[j] - Q[j]
+        if tangent:
+            for j in range(n):
+                for i in range(n):
+                    T[j, i] = -T[j, i]
+                T[j, j] += k[j]
 
 
 @compiled
@@ -483,15 +514,18 @@ def lu_solve(
 
 
 @compiled
-def _free_joints(k: np.ndarray, T: np.ndarray, G: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """Zero-stiffness joints whose distal part carries no load (row and column of T zero).
+def _free_joints(
+    k: np.ndarray, T: np.ndarray, G: np.ndarray, active: np.ndarray, Q: np.ndarray
+) -> np.ndarray:
+    """Zero-stiffness joints whose distal part carries no load (row and column of T zero, no
+    generalised force: a free hinge with a torque on it is loaded, not indeterminate).
 
     Their angle is indeterminate; the model takes the limit k -> 0+ (the rest angle, 0).
     """
     n = k.size
     fixed = np.zeros(n, dtype=np.bool_)
     for j in range(n):
-        if k[j] != 0.0:
+        if k[j] != 0.0 or Q[j] != 0.0:
             continue
         zero = True
         for i in range(n):
@@ -527,6 +561,8 @@ def _newton(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -576,9 +612,25 @@ def _newton(
         reach[j] = acc
     for it in range(max_iter + 1):
         assemble(
-            lengths, base_offset, k, loads, contacts, lf, theta, lam, active, yes, R, Q, T, G, info
+            lengths,
+            base_offset,
+            k,
+            kc,
+            mv,
+            loads,
+            contacts,
+            lf,
+            theta,
+            lam,
+            active,
+            yes,
+            R,
+            Q,
+            T,
+            G,
+            info,
         )
-        fx = _free_joints(k, T, G, active)
+        fx = _free_joints(k, T, G, active, Q)
         for j in range(n):
             fixed[j] = fx[j]
             if fx[j]:
@@ -587,7 +639,7 @@ def _newton(
         ts = 0.0
         rmax = 0.0
         for j in range(n):
-            ts = max(ts, abs(k[j] * theta[j]), abs(Q[j]))
+            ts = max(ts, abs(spring_moment(k, kc, theta, j)), abs(Q[j]))
             if not fixed[j]:
                 rmax = max(rmax, abs(R[j]))
         gmax = 0.0
@@ -646,6 +698,8 @@ def _newton(
                 lengths,
                 base_offset,
                 k,
+                kc,
+                mv,
                 loads,
                 contacts,
                 lf,
@@ -696,6 +750,8 @@ def _newton(
                             lengths,
                             base_offset,
                             k,
+                            kc,
+                            mv,
                             loads,
                             contacts,
                             lf,
@@ -741,6 +797,8 @@ def _newton(
                         lengths,
                         base_offset,
                         k,
+                        kc,
+                        mv,
                         loads,
                         contacts,
                         lf,
@@ -792,10 +850,12 @@ P_RTOL, P_ATOL, P_GTOL, P_MAX_ITER, P_MAX_STEP, P_MAX_SWITCH = range(6)
 
 
 @compiled
-def solve_static(
+def solve_static_coupled(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -812,7 +872,9 @@ def solve_static(
     Complementarity for each contact: g >= 0, lam >= 0, g lam = 0.  ``theta``, ``lam`` and
     ``active`` are the start and receive the result (in place); ``R`` (N,) the residual, ``info``
     (nc, INFO_COLS) the contact state, ``fixed`` (N,) the indeterminate zero-stiffness joints.
-    ``params`` = [rtol, atol, gap_tol, max_iter, max_step, max_switch].
+    ``params`` = [rtol, atol, gap_tol, max_iter, max_step, max_switch].  ``k``: the joint
+    stiffnesses (the diagonal of K); ``kc``, ``mv``: a coupled chain's dense K and motor vector
+    beyond e_1, or empty (see :func:`assemble`).
     Returns (status, iterations, active-set switches, max |R| over the non-fixed joints).
     """
     n = lengths.size
@@ -838,18 +900,39 @@ def solve_static(
     total = lengths.sum() + base_offset
     gscale = (kmax if kmax > 0.0 else 1.0) / total
     # a start that already penetrates an open contact closes it straight away
-    assemble(lengths, base_offset, k, loads, contacts, lf, theta, lam, active, no, R, Q, T, G, info)
+    assemble(
+        lengths,
+        base_offset,
+        k,
+        kc,
+        mv,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+        no,
+        R,
+        Q,
+        T,
+        G,
+        info,
+    )
     for c in range(nc):
         if not active[c] and info[c, 0] < -gtol:
             active[c] = True
     nit = 0
     switches = 0
+    touched = False
     status = STATUS_MAX_ITER
     while True:
         st, it = _newton(
             lengths,
             base_offset,
             k,
+            kc,
+            mv,
             loads,
             contacts,
             lf,
@@ -876,13 +959,24 @@ def solve_static(
                 status = STATUS_ACTIVE_SET
                 break
             continue
+        if st == STATUS_SINGULAR and not touched:
+            # a loaded free hinge held only by a contact that touches but is still open (a free
+            # hub on the load cell at rest): close the touching contacts and try again
+            touched = True
+            for c in range(nc):
+                if not active[c] and info[c, 0] <= gtol:
+                    active[c] = True
+                    lam[c] = 0.0
+                    st = _EVENT
+            if st == _EVENT:
+                continue
         if st != STATUS_CONVERGED:
             status = st
             break
         # complementarity: release the most negative multiplier, else close the worst gap
         ts = 0.0
         for j in range(n):
-            ts = max(ts, abs(Q[j]), abs(k[j] * theta[j]))
+            ts = max(ts, abs(Q[j]), abs(spring_moment(k, kc, theta, j)))
         ltol = (atol + rtol * ts) / total
         worst = -1
         wval = 0.0
@@ -912,7 +1006,23 @@ def solve_static(
     if status != STATUS_CONVERGED:
         # R, info are those of the last assembly with the last active set; refresh at theta
         assemble(
-            lengths, base_offset, k, loads, contacts, lf, theta, lam, active, no, R, Q, T, G, info
+            lengths,
+            base_offset,
+            k,
+            kc,
+            mv,
+            loads,
+            contacts,
+            lf,
+            theta,
+            lam,
+            active,
+            no,
+            R,
+            Q,
+            T,
+            G,
+            info,
         )
     for c in range(nc):
         if not active[c]:
@@ -927,10 +1037,12 @@ def solve_static(
 
 
 @compiled
-def residual_and_tangent(
+def residual_and_tangent_coupled(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -947,9 +1059,95 @@ def residual_and_tangent(
     G = np.zeros((nc, n))
     info = np.zeros((nc, INFO_COLS))
     assemble(
-        lengths, base_offset, k, loads, contacts, lf, theta, lam, active, n >= 0, R, Q, T, G, info
+        lengths,
+        base_offset,
+        k,
+        kc,
+        mv,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+        n >= 0,
+        R,
+        Q,
+        T,
+        G,
+        info,
     )
     return R, Q, T, G, info
+
+
+#: the coupling arguments of a diagonal chain (numba freezes module-level arrays as constants)
+NO_COUPLING = np.zeros((0, 0))
+NO_MOTOR_VECTOR = np.zeros(0)
+
+
+@compiled
+def solve_static(
+    lengths: np.ndarray,
+    base_offset: float,
+    k: np.ndarray,
+    loads: np.ndarray,
+    contacts: np.ndarray,
+    lf: float,
+    theta: np.ndarray,
+    lam: np.ndarray,
+    active: np.ndarray,
+    params: np.ndarray,
+    R: np.ndarray,
+    info: np.ndarray,
+    fixed: np.ndarray,
+) -> tuple[int, int, int, float]:
+    """:func:`solve_static_coupled` of a diagonal chain, K = diag(``k``)."""
+    out: tuple[int, int, int, float] = solve_static_coupled(
+        lengths,
+        base_offset,
+        k,
+        NO_COUPLING,
+        NO_MOTOR_VECTOR,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+        params,
+        R,
+        info,
+        fixed,
+    )
+    return out
+
+
+@compiled
+def residual_and_tangent(
+    lengths: np.ndarray,
+    base_offset: float,
+    k: np.ndarray,
+    loads: np.ndarray,
+    contacts: np.ndarray,
+    lf: float,
+    theta: np.ndarray,
+    lam: np.ndarray,
+    active: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`residual_and_tangent_coupled` of a diagonal chain, K = diag(``k``)."""
+    return residual_and_tangent_coupled(  # type: ignore[no-any-return]
+        lengths,
+        base_offset,
+        k,
+        NO_COUPLING,
+        NO_MOTOR_VECTOR,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+    )
 
 
 @compiled
@@ -1041,4 +1239,24 @@ def warmup() -> None:
         np.empty(2, dtype=np.bool_),
     )
     residual_and_tangent(lengths, 0.0, k, loads, contacts, 1.0, theta, lam, active)
+    kc = np.array([[1.0, 0.1], [0.1, 0.5]])
+    mv = np.array([0.0, 0.2])
+    solve_static_coupled(
+        lengths,
+        0.0,
+        k,
+        kc,
+        mv,
+        loads,
+        contacts,
+        1.0,
+        theta.copy(),
+        lam.copy(),
+        active.copy(),
+        params,
+        np.empty(2),
+        np.empty((2, INFO_COLS)),
+        np.empty(2, dtype=np.bool_),
+    )
+    residual_and_tangent_coupled(lengths, 0.0, k, kc, mv, loads, contacts, 1.0, theta, lam, active)
     generalized_force(lengths, 0.0, loads, contacts, theta, lam)

@@ -9,6 +9,9 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
       lengths: [0.013, 0.010, ...]   # or explicit link lengths [m]
       base_offset: 0.0               # a_0 [m]
       stiffness: {law: parabolic, k1: 0.897}    # eq. 19, or a list k_1..k_N [N m/rad]
+      stiffness_matrix: [[...], ...] # or a coupled joint stiffness K (N x N, symmetric positive
+                                     #   definite; zero rows: free hinges) [N m/rad]
+      motor_vector: [1.0, ...]       # optional b (b_1 = 1): the motor torque acts as tau b
       damping: {law: parabolic, c1: 0.090}      # eq. 19, or a list c_1..c_N [N m s/rad]
       calibration: calib.yaml        # a file written by `finray-frem identify --output`
                                      # (its chain: section; path relative to the scene file)
@@ -27,13 +30,15 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
     solver: {rtol: 1e-10, atol: 1e-12, gap_tol: 1e-12, max_iter: 100, max_step: 0.5,
              continuation: auto, branch: follow}
     reference: {...}                 # optional continuum reference (frem.elastica) for this scene
+    structure: {...}                 # optional: the finger this FREM models (finray_design;
+                                     #   kept as an opaque mapping, read by finray_sim)
+    fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
+                                     #   (a scene file in the same directory; Scene.fitted_path)
     experiment:                      # optional: what the live model node must serve
-    (finray_model.live)
-      inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all
-      three) accuracy: {tip_position: 1.0e-3}   # wanted tip-position accuracy [m], or
-      {relative: 0.05}
-                                         #   (of the tip deflection at motor_torque); default
-                                         relative 0.05
+                                     #   (finray_model.live)
+      inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all)
+      accuracy: {tip_position: 1.0e-3}   # wanted tip-position accuracy [m], or {relative: 0.05}
+                                     #   (of the tip deflection at motor_torque; default 0.05)
       sample_rate: 1000              # input (DAQ) sample rate [Hz]; the output resolution
       bandwidth: 0.05                # [Hz] fastest significant content of the inputs; omitted: the
                                      #   inputs are taken as quasi-static (slow against every mode)
@@ -176,6 +181,18 @@ class Scene:
     motor_gain: float = 1.0
     experiment: Experiment | None = None
     spec: Mapping | None = None
+    structure: Mapping[str, Any] | None = None
+    fitted: str | None = None
+
+    @property
+    def fitted_path(self) -> Path | None:
+        """The ``fitted:`` scene file (relative to this scene's directory), or None."""
+        if self.fitted is None:
+            return None
+        path = Path(self.fitted)
+        if not path.is_absolute() and self.source is not None:
+            path = self.source.parent / path
+        return path
 
     def problem(self) -> StaticProblem:
         """The packed static problem (build once, solve many times)."""
@@ -263,11 +280,21 @@ def _chain_layout_gain(
                 f"unknown chain preset {spec.get('preset')!r} (known: paper){_where(ctx)}"
             )
         n = lengths.size
+        c = _law(spec.get("damping"), n, "damping", "c1", ctx)
+        offset = _num(spec, "base_offset", ctx, 0.0)
+        motor = spec.get("motor_vector")
+        if "stiffness_matrix" in spec:  # a coupled chain (docs/frem_coupled.md)
+            if "stiffness" in spec:
+                raise SceneError(
+                    f"give either stiffness or stiffness_matrix, not both{_where(ctx)}"
+                )
+            matrix = np.asarray(spec["stiffness_matrix"], dtype=float)
+            chain = Chain(lengths, None, c, offset, stiffness_matrix=matrix, motor_vector=motor)
+            return chain, "paper", 1.0
         k = _law(
             spec.get("stiffness", {"law": "parabolic", "k1": 0.897}), n, "stiffness", "k1", ctx
         )
-        c = _law(spec.get("damping"), n, "damping", "c1", ctx)
-        return Chain(lengths, k, c, base_offset=_num(spec, "base_offset", ctx, 0.0)), "paper", 1.0
+        return Chain(lengths, k, c, offset, motor_vector=motor), "paper", 1.0
     except FremError as err:
         raise SceneError(f"{err}{_where(ctx)}") from None
     except (TypeError, ValueError, KeyError) as err:
@@ -375,6 +402,8 @@ def scene_from_mapping(
         "solver",
         "reference",
         "experiment",
+        "structure",
+        "fitted",
     }
     unknown = set(data) - known
     if unknown:
@@ -427,9 +456,29 @@ def scene_from_mapping(
         gain,
         experiment,
         data,
+        _structure(data.get("structure"), where),
+        _fitted(data.get("fitted"), where),
     )
     scene.problem()  # validate every option and load against the chain now
     return scene
+
+
+def _structure(spec: Any, where: str) -> Mapping[str, Any] | None:
+    """The ``structure:`` section, kept opaque (finray_model never reads finray_design)."""
+    if spec is None:
+        return None
+    if not isinstance(spec, Mapping):
+        raise SceneError(f"{where}: structure must be a mapping, got {type(spec).__name__}")
+    return dict(spec)
+
+
+def _fitted(spec: Any, where: str) -> str | None:
+    """The ``fitted:`` file name."""
+    if spec is None:
+        return None
+    if not isinstance(spec, str) or not spec.strip():
+        raise SceneError(f"{where}: fitted must be a scene file name, got {spec!r}")
+    return spec
 
 
 def _read_yaml(path: Path) -> Any:

@@ -353,6 +353,17 @@ class StaticProblem:
             dtype=float,
         )
         self._no_equilibrium = self._hinge_check()
+        # a coupled chain's dense K and motor vector beyond e_1 (kernels.assemble); empty: diagonal
+        self._kc = (
+            _k.NO_COUPLING
+            if chain.stiffness_matrix is None
+            else np.ascontiguousarray(chain.stiffness_matrix)
+        )
+        self._mv = _k.NO_MOTOR_VECTOR
+        if chain.motor_vector is not None:
+            self._mv = np.ascontiguousarray(chain.motor_vector - np.eye(chain.n)[0])
+            if chain.stiffness_matrix is None:  # the kernels apply b with a dense K
+                self._kc = np.ascontiguousarray(np.diag(chain.stiffness))
         self._zero_theta = np.zeros(chain.n)
         self._zero_lam = np.zeros(self._nc)
         self._no_active = np.zeros(self._nc, dtype=np.bool_)
@@ -399,10 +410,12 @@ class StaticProblem:
         if lam.shape != (self._nc,):
             raise StaticsError(f"multipliers must have shape ({self._nc},), got {lam.shape}")
         act = (lam != 0.0) if active is None else np.ascontiguousarray(active, dtype=np.bool_)
-        R, _Q, T, G, info = _k.residual_and_tangent(
+        R, _Q, T, G, info = _k.residual_and_tangent_coupled(
             self.chain.lengths,
             self.chain.base_offset,
             self.chain.stiffness,
+            self._kc,
+            self._mv,
             self._table(motor_torque),
             self._contacts,
             float(load_factor),
@@ -462,10 +475,12 @@ class StaticProblem:
         R = np.empty(n)
         info = np.empty((nc, _k.INFO_COLS))
         fixed = np.empty(n, dtype=np.bool_)
-        st, nit, sw, rn = _k.solve_static(
+        st, nit, sw, rn = _k.solve_static_coupled(
             self.chain.lengths,
             self.chain.base_offset,
             self.chain.stiffness,
+            self._kc,
+            self._mv,
             table,
             self._contacts,
             lf,
