@@ -28,7 +28,7 @@ import numpy.typing as npt
 from .beam import BeamControls, BeamProblem, RigidPlane, problem_from_design, solve_problem
 from .beam_mesh import MeshControls, mesh_frame
 from .errors import DesignError
-from .fit_frem import PAPER_LINKS, chain_stations, midline, relative_angles, rotate
+from .fit_frem import PAPER_LINKS, chain_stations, midline, relative_angles
 from .geometry import Design
 from .material import Material
 from .scene import CircleScene
@@ -199,15 +199,15 @@ class Condensation:
     """The structure's joint stiffness condensed onto the chain's joint angles.
 
     Attributes:
-        stiffness: (N, N) symmetric positive definite K [N m/rad] (symmetrised, projected if
-            needed).
-        raw: (N, N) least-squares K before symmetrisation.
+        stiffness: (N, N) symmetric positive definite K = C^-1 [N m/rad], C the symmetric
+            compliance closest to the load cases' joint angles (:func:`compliance_fit`).
+        raw: (N, N) the exact, unsymmetric K of the load cases (K Theta = M).
         asymmetry: ||raw - raw^T||_F / ||raw + raw^T||_F.
-        projected: True if the symmetric part was not positive definite and was projected.
+        projected: True if C was not positive definite and was projected (:func:`spd_projection`).
         angles: (N, cases) joint angles of the load cases [rad].
         moments: (N, cases) generalised joint moments of the load cases [N m].
         lengths: (N,) the chain's link lengths, Table III scaled to the mid-line [m].
-        residual: ||K_sym Theta - M||_F / ||M||_F.
+        residual: ||C M - Theta||_F / ||Theta||_F, the joint-angle misfit of the symmetric K.
     """
 
     stiffness: FloatArray
@@ -266,7 +266,6 @@ def condense_stiffness(
     Raises:
         DesignError: a solve that does not converge, or a singular set of load cases.
     """
-    stations = chain_stations(links)
     n = links.size
     ctl = _controls(element_size)
     # the reference (unloaded) mid-line: its stations fix the chain's lengths and the x of the
@@ -304,8 +303,12 @@ def condense_stiffness(
     raw_t, *_ = np.linalg.lstsq(angles.T, moments.T, rcond=None)
     raw = np.asarray(raw_t.T, dtype=np.float64)
     asym = float(np.linalg.norm(raw - raw.T) / np.linalg.norm(raw + raw.T))
-    stiffness, projected = spd_projection(raw)
-    residual = float(np.linalg.norm(stiffness @ angles - moments) / np.linalg.norm(moments))
+    # the symmetric K closest in the joint angles (what the markers see): K = C^-1 with C the
+    # symmetric least-squares compliance; projected to SPD only if C is not positive definite
+    compliance, residual = compliance_fit(angles, moments)
+    compliance, projected = spd_projection(compliance)
+    stiffness = np.linalg.inv(compliance)
+    stiffness = np.asarray(0.5 * (stiffness + stiffness.T), dtype=np.float64)
     return Condensation(stiffness, raw, asym, projected, angles, moments, lengths, residual)
 
 
