@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -417,7 +418,12 @@ def frem_sphere(
 
 
 def fit_diagonal_plate(
-    lengths: FloatArray, states: Sequence[StructureState], start: FloatArray
+    lengths: FloatArray,
+    states: Sequence[StructureState],
+    start: FloatArray,
+    *,
+    free: slice = slice(None),
+    max_nfev: int = 300,
 ) -> FloatArray:
     """The best diagonal clamped-base stiffness k (N,) for the plate states: scipy least squares
     (on log k) of the free-hub FREM's joint-angle and force errors (relative to the largest
@@ -428,9 +434,11 @@ def fit_diagonal_plate(
     theta = np.array([s.theta for s in states])
     force = np.array([float(np.linalg.norm(s.force)) for s in states])
     a_scale, f_scale = float(np.max(np.abs(theta))), float(np.max(force))
+    base = np.asarray(start, dtype=np.float64).copy()
 
     def residual(log_k: FloatArray) -> FloatArray:
-        k = np.exp(log_k)
+        k = base.copy()
+        k[free] = np.exp(log_k)
         kw, b = free_hub(np.diag(k))
         run = frem_plate(lengths, np.diag(kw), torques, motor_vector=b)
         if not run.converged:
@@ -439,5 +447,106 @@ def fit_diagonal_plate(
             [((run.theta - theta) / a_scale).ravel(), (run.force - force) / f_scale]
         )
 
-    sol = least_squares(residual, np.log(start), diff_step=1e-3, max_nfev=300)
-    return np.asarray(np.exp(sol.x), dtype=np.float64)
+    sol = least_squares(residual, np.log(base[free]), diff_step=1e-3, max_nfev=max_nfev)
+    out = base.copy()
+    out[free] = np.exp(sol.x)
+    return out
+
+
+def _rounded(values: Any, digits: int = 6) -> Any:
+    """Floats rounded to ``digits`` significant digits (nested lists), for a readable YAML."""
+    arr = np.asarray(values, dtype=np.float64)
+    return (
+        [float(f"{v:.{digits}g}") for v in arr]
+        if arr.ndim == 1
+        else [_rounded(row, digits) for row in arr]
+    )
+
+
+@dataclass(frozen=True)
+class FittedScenes:
+    """The load-cell scene with the chain fitted from the structure, both ways.
+
+    Attributes:
+        coupled, diagonal: finray_model scene mappings (``load_cell_test`` with the fitted chain).
+        condensation: the structure's condensed stiffness.
+        diagonal_stiffness: (N,) the best diagonal clamped-base k.
+        states: the plate states the diagonal was fitted on.
+    """
+
+    coupled: dict[str, Any]
+    diagonal: dict[str, Any]
+    condensation: Condensation
+    diagonal_stiffness: FloatArray
+    states: tuple[StructureState, ...]
+
+
+def fitted_scenes(
+    design: Design,
+    material: Material,
+    base_scene: dict[str, Any],
+    *,
+    base_angles: Sequence[float] = (0.1, 0.2, 0.3, 0.4),
+    element_size: float | None = None,
+    max_nfev: int = 300,
+) -> FittedScenes:
+    """``base_scene`` (the load_cell_test mapping) with the chain fitted from the structure.
+
+    coupled: K by condensation (:func:`condense_stiffness`) seen from the free hub
+    (:func:`free_hub`: joint 1 a free hinge, motor vector b); diagonal: the best diagonal k on
+    the plate states at ``base_angles`` (:func:`fit_diagonal_plate`, free hub: k_1 drops out
+    and is 0).  Link lengths: Table III proportions scaled to the structure's mid-line (the
+    markers' spacing); the plane contact at arc length 0.048 m; damping: the base scene's.
+    """
+    from finray_model.frem.scene import chain_from_mapping
+
+    cond = condense_stiffness(design, material, element_size=element_size)
+    states = tuple(plate_states(design, material, base_angles, element_size=element_size))
+    diag = fit_diagonal_plate_limited(cond.lengths, states, np.diag(cond.stiffness), max_nfev)
+    kw, b = free_hub(cond.stiffness)
+    damping = chain_from_mapping(base_scene.get("chain") or {}).damping
+    link, off = link_offset(cond.lengths, PLATE_X)
+    contact = {
+        "type": "plane",
+        "link": link,
+        "offset": float(f"{off:.6g}"),
+        "point": [PLATE_X, 0.0],
+        "normal": [0.0, -1.0],
+    }
+
+    def scene(chain: dict[str, Any], kind: str) -> dict[str, Any]:
+        out = {k: v for k, v in base_scene.items() if k not in ("chain", "contacts", "fitted")}
+        out["name"] = f"{base_scene.get('name', 'load_cell_test')}_fitted"
+        out["description"] = (
+            f"{base_scene.get('description', '')}; chain fitted from the structure ({kind})"
+        )
+        out["chain"] = chain
+        out["contacts"] = [contact]
+        return out
+
+    lengths = _rounded(cond.lengths)
+    coupled = scene(
+        {
+            "lengths": lengths,
+            "stiffness_matrix": _rounded(kw),
+            "motor_vector": [1.0, *_rounded(b[1:])],
+            "damping": _rounded(damping),
+        },
+        "coupled K by linear condensation, free hub",
+    )
+    k_diag = diag.copy()
+    k_diag[0] = 0.0
+    diagonal = scene(
+        {"lengths": lengths, "stiffness": _rounded(k_diag), "damping": _rounded(damping)},
+        "diagonal k, least squares on the plate, free hub",
+    )
+    return FittedScenes(coupled, diagonal, cond, diag, states)
+
+
+def fit_diagonal_plate_limited(
+    lengths: FloatArray, states: Sequence[StructureState], start: FloatArray, max_nfev: int
+) -> FloatArray:
+    """:func:`fit_diagonal_plate` on joints 2..N (joint 1 drops out under the free hub)."""
+    k = np.asarray(start, dtype=np.float64).copy()
+    sub = fit_diagonal_plate(lengths, states, k, free=slice(1, None), max_nfev=max_nfev)
+    return sub

@@ -70,6 +70,12 @@ class Estimator:
         scene_name: str = "",
         layout: str = "paper",
     ) -> None:
+        if chain.coupled:  # the compiled estimator paths take diag(k) (docs/frem_coupled.md)
+            raise EstimatorError(
+                "the estimator takes the paper's diagonal joint stiffness; this chain has a "
+                "coupled stiffness_matrix or motor_vector (use frem.statics, or the diagonal "
+                "fitted scene)"
+            )
         self.config = config
         self.chain = chain
         self.scene_name = scene_name

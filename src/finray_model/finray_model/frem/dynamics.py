@@ -332,6 +332,13 @@ class FingerDynamics:
     """Cache of objects other modules derive from this scene (e.g. its compiled form), by name."""
 
     def __post_init__(self) -> None:
+        if self.chain.coupled:
+            raise DynamicsError(
+                "the dynamic fidelities (rigid, jit, first-order, stepping) take the paper's "
+                "diagonal joint stiffness with the motor on joint 1; this chain has a coupled "
+                "stiffness_matrix or motor_vector, which only the quasi-static solver "
+                "(frem.statics) supports (docs/frem_coupled.md)"
+            )
         if self.inertia is None:
             self.inertia = LinkInertia.from_geometry(self.chain)
         self.inertia.check(self.chain)
