@@ -47,6 +47,9 @@ FloatArray = npt.NDArray[np.float64]
 
 #: The load cell plate's point of contact on the front face (middle of FREM link 5) [m].
 PLATE_X = 0.048
+#: Upper bound of a fitted diagonal joint stiffness [N m/rad]: ~20 x the structure's stiffest
+#: condensed joint, effectively rigid (its angle < 1e-3 of the others' under the same moment).
+RIGID_K = 100.0
 
 
 @dataclass(frozen=True)
@@ -356,11 +359,17 @@ def link_offset(lengths: FloatArray, x: float) -> tuple[int, float]:
 
 @dataclass(frozen=True)
 class FremRun:
-    """A FREM along a structure's states: theta (P, N) [rad], contact force magnitude (P,) [N]."""
+    """A FREM along a structure's states: theta (P, N) [rad], contact force magnitude (P,) [N],
+    which solves converged (P,)."""
 
     theta: FloatArray
     force: FloatArray
-    converged: bool
+    converged_each: npt.NDArray[np.bool_]
+
+    @property
+    def converged(self) -> bool:
+        """Every solve converged."""
+        return bool(np.all(self.converged_each))
 
 
 def frem_plate(
@@ -386,35 +395,14 @@ def frem_plate(
     link, off = link_offset(lengths, contact_x)
     plane = PlaneContact(link, off, (contact_x, 0.0), (0.0, -1.0))
     problem = StaticProblem(chain, [MotorTorque(0.0), plane])
-    thetas, forces, ok, prev = [], [], True, None
+    thetas, forces, oks, prev = [], [], [], None
     for tau in torques:
         res = problem.solve(float(tau)) if prev is None else problem.solve(tau, warm_start=prev)
-        ok = ok and res.success
+        oks.append(res.success)
         prev = res if res.success else None
         thetas.append(res.theta.copy())
         forces.append(float(np.linalg.norm(res.contact_forces[0])))
-    return FremRun(np.array(thetas), np.array(forces), ok)
-
-
-def frem_sphere(
-    lengths: FloatArray, stiffness: FloatArray, centres: FloatArray, radius: float
-) -> FremRun:
-    """The clamped FREM against a sphere (the tomato) at each centre (no motor torque)."""
-    from finray_model.frem.chain import Chain
-    from finray_model.frem.loads import SphereContact
-    from finray_model.frem.statics import StaticProblem
-
-    k = np.asarray(stiffness, dtype=np.float64)
-    chain = Chain(lengths, stiffness_matrix=k) if k.ndim == 2 else Chain(lengths, k)
-    thetas, forces, ok, prev = [], [], True, None
-    for c in centres:
-        problem = StaticProblem(chain, [SphereContact((float(c[0]), float(c[1])), radius, 1)])
-        res = problem.solve(0.0) if prev is None else problem.solve(0.0, theta0=prev)
-        ok = ok and res.success
-        prev = res.theta if res.success else None
-        thetas.append(res.theta.copy())
-        forces.append(float(np.linalg.norm(res.contact_forces[0])))
-    return FremRun(np.array(thetas), np.array(forces), ok)
+    return FremRun(np.array(thetas), np.array(forces), np.array(oks, dtype=bool))
 
 
 def fit_diagonal_plate(
@@ -447,7 +435,16 @@ def fit_diagonal_plate(
             [((run.theta - theta) / a_scale).ravel(), (run.force - force) / f_scale]
         )
 
-    sol = least_squares(residual, np.log(base[free]), diff_step=1e-3, max_nfev=max_nfev)
+    # a joint the structure turns against its moment has no positive spring: the least squares
+    # drives it rigid; the bound keeps the chain's stiffness (and the dynamics' time scales)
+    # finite at RIGID_K, where its angle is already negligible
+    sol = least_squares(
+        residual,
+        np.log(base[free]),
+        bounds=(-np.inf, np.log(RIGID_K)),
+        diff_step=1e-3,
+        max_nfev=max_nfev,
+    )
     out = base.copy()
     out[free] = np.exp(sol.x)
     return out
@@ -485,8 +482,8 @@ def fitted_scenes(
     design: Design,
     material: Material,
     base_scene: dict[str, Any],
+    states: Sequence[StructureState],
     *,
-    base_angles: Sequence[float] = (0.1, 0.2, 0.3, 0.4),
     element_size: float | None = None,
     max_nfev: int = 300,
 ) -> FittedScenes:
@@ -494,15 +491,17 @@ def fitted_scenes(
 
     coupled: K by condensation (:func:`condense_stiffness`) seen from the free hub
     (:func:`free_hub`: joint 1 a free hinge, motor vector b); diagonal: the best diagonal k on
-    the plate states at ``base_angles`` (:func:`fit_diagonal_plate`, free hub: k_1 drops out
-    and is 0).  Link lengths: Table III proportions scaled to the structure's mid-line (the
-    markers' spacing); the plane contact at arc length 0.048 m; damping: the base scene's.
+    the plate ``states`` (:func:`fit_diagonal_plate`; under the free hub k_1 drops out and is
+    0).  Link lengths: Table III proportions scaled to the structure's mid-line (the markers'
+    spacing); the plane contact at arc length 0.048 m; damping: the base scene's (statics
+    cannot identify it).
     """
     from finray_model.frem.scene import chain_from_mapping
 
     cond = condense_stiffness(design, material, element_size=element_size)
-    states = tuple(plate_states(design, material, base_angles, element_size=element_size))
-    diag = fit_diagonal_plate_limited(cond.lengths, states, np.diag(cond.stiffness), max_nfev)
+    diag = fit_diagonal_plate(
+        cond.lengths, states, np.diag(cond.stiffness), free=slice(1, None), max_nfev=max_nfev
+    )
     kw, b = free_hub(cond.stiffness)
     damping = chain_from_mapping(base_scene.get("chain") or {}).damping
     link, off = link_offset(cond.lengths, PLATE_X)
@@ -540,13 +539,106 @@ def fitted_scenes(
         {"lengths": lengths, "stiffness": _rounded(k_diag), "damping": _rounded(damping)},
         "diagonal k, least squares on the plate, free hub",
     )
-    return FittedScenes(coupled, diagonal, cond, diag, states)
+    return FittedScenes(coupled, diagonal, cond, diag, tuple(states))
 
 
-def fit_diagonal_plate_limited(
-    lengths: FloatArray, states: Sequence[StructureState], start: FloatArray, max_nfev: int
-) -> FloatArray:
-    """:func:`fit_diagonal_plate` on joints 2..N (joint 1 drops out under the free hub)."""
-    k = np.asarray(start, dtype=np.float64).copy()
-    sub = fit_diagonal_plate(lengths, states, k, free=slice(1, None), max_nfev=max_nfev)
-    return sub
+@dataclass(frozen=True)
+class ModelError:
+    """A FREM against the structure over a scene's states.
+
+    Attributes:
+        model: which FREM.
+        theta: (P, N) its joint angles [rad]; force: (P,) its contact force magnitudes [N];
+        converged: (P,) which solves converged (errors are over these only).
+        angle_rms: (N,) per-joint RMS error / the structure's largest |theta| in the scene.
+        angle_total, force_rms: over all joints; force RMS / the largest force.
+    """
+
+    model: str
+    theta: FloatArray
+    force: FloatArray
+    converged: npt.NDArray[np.bool_]
+    angle_rms: FloatArray
+    angle_total: float
+    force_rms: float
+
+
+def model_error(
+    model: str, theta: FloatArray, force: FloatArray, ok: Any, states: Sequence[StructureState]
+) -> ModelError:
+    """:class:`ModelError` of a FREM's (theta, force) against ``states``."""
+    truth = np.array([s.theta for s in states])
+    f_truth = np.array([float(np.linalg.norm(s.force)) for s in states])
+    good = np.asarray(ok, dtype=bool)
+    a_scale, f_scale = float(np.max(np.abs(truth))), float(np.max(f_truth))
+    d = (theta[good] - truth[good]) / a_scale
+    if not good.any():
+        return ModelError(
+            model, theta, force, good, np.full(truth.shape[1], np.nan), np.nan, np.nan
+        )
+    frms = float(np.sqrt(np.mean(((force[good] - f_truth[good]) / f_scale) ** 2)))
+    return ModelError(
+        model,
+        theta,
+        force,
+        good,
+        np.sqrt(np.mean(d**2, axis=0)),
+        float(np.sqrt(np.mean(d**2))),
+        frms,
+    )
+
+
+def plate_errors(
+    models: dict[str, tuple[FloatArray, FloatArray, FloatArray | None]],
+    states: Sequence[StructureState],
+) -> list[ModelError]:
+    """Each model (lengths, stiffness: (N,) or (N, N), motor vector or None), torque-driven
+    on the plate (world frame, :func:`frem_plate`, warm-started along the states), against
+    the structure's ``states``."""
+    torques = [s.torque for s in states]
+    out = []
+    for name, (lengths, k, b) in models.items():
+        run = frem_plate(lengths, k, torques, motor_vector=b)
+        out.append(model_error(name, run.theta, run.force, run.converged_each, states))
+    return out
+
+
+def sphere_radius(design: Design, material: Material, scene: CircleScene) -> float:
+    """The FREM sphere's radius: the tomato centre's distance to the undeformed mid-line (so the
+    straight chain just touches it, as the structure's front face does)."""
+    mesh = mesh_frame(design, material)
+    ref = _markers(mesh.nodes[mesh.front_chain], mesh.nodes[mesh.back_chain], PAPER_LINKS)
+    c0 = scene.centre(design, 0.0)
+    a, b = ref[:-1], ref[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", c0 - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - c0, axis=1)))
+
+
+def tomato_errors(
+    models: dict[str, tuple[FloatArray, FloatArray]],
+    states: Sequence[StructureState],
+    radius: float,
+) -> list[ModelError]:
+    """Each model (lengths, clamped-base stiffness (N,) or (N, N)) against the tomato states:
+    the clamped FREM against a sphere of ``radius`` at each state's centre (no motor torque),
+    warm-started along the push."""
+    from finray_model.frem.chain import Chain
+    from finray_model.frem.loads import SphereContact
+    from finray_model.frem.statics import StaticProblem
+
+    out = []
+    for name, (lengths, k) in models.items():
+        kk = np.asarray(k, dtype=np.float64)
+        chain = Chain(lengths, stiffness_matrix=kk) if kk.ndim == 2 else Chain(lengths, kk)
+        thetas, forces, oks, warm = [], [], [], None
+        for state in states:
+            c = state.contact
+            problem = StaticProblem(chain, [SphereContact((float(c[0]), float(c[1])), radius, 1)])
+            res = problem.solve(0.0) if warm is None else problem.solve(0.0, theta0=warm)
+            thetas.append(res.theta.copy())
+            forces.append(float(np.linalg.norm(res.contact_forces[0])))
+            oks.append(res.success)
+            warm = res.theta if res.success else None
+        out.append(model_error(name, np.array(thetas), np.array(forces), oks, states))
+    return out

@@ -14,7 +14,7 @@ from typing import Any
 from .paper import METRICS
 from .study import PARAMETER_LABELS
 
-__all__ = ["plot_pareto", "plot_sweep"]
+__all__ = ["plot_frem_fits", "plot_pareto", "plot_sweep"]
 
 
 def _pyplot() -> Any:
@@ -116,6 +116,66 @@ def plot_pareto(
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=8)
     fig.suptitle(title)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_frem_fits(
+    scenes: Sequence[tuple[str, str, Sequence[float], Any, Any, Sequence[Any]]],
+    path: str | Path,
+) -> Path:
+    """FREM models against the structure, one row per scene: (a) joint angles at the scene's
+    last state, (b) contact force along the load, (c) per-joint RMS angle error.
+
+    Args:
+        scenes: (title, load label, load values, structure theta (P, N), structure force (P,),
+            errors: condense.ModelError list).
+    """
+    import numpy as np
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(scenes), 3, figsize=(14, 4.2 * len(scenes)), squeeze=False)
+    styles = ["s--", "^-.", "o-", "d:"]
+    for row, (title, label, loads, truth, force, errors) in enumerate(scenes):
+        theta = np.asarray(truth)
+        joints = np.arange(1, theta.shape[1] + 1)
+        ax = axes[row, 0]
+        ax.plot(joints, theta[-1], "k*-", lw=2, label="structure")
+        for e, st in zip(errors, styles, strict=False):
+            last = np.flatnonzero(e.converged)
+            if last.size:
+                ax.plot(joints, e.theta[last[-1]], st, label=e.model)
+        ax.axhline(0.0, color="0.7", lw=0.8)
+        ax.set_xlabel("joint j")
+        ax.set_ylabel(r"$\theta_j$ [rad]")
+        ax.set_title(f"{title}: joint angles at {label} = {loads[-1]:.3g}")
+        ax.legend(fontsize=8)
+        ax = axes[row, 1]
+        ax.plot(loads, force, "k*-", lw=2, label="structure")
+        for e, st in zip(errors, styles, strict=False):
+            f = np.where(e.converged, e.force, np.nan)
+            ax.plot(loads, f, st, label=e.model)
+        ax.set_xlabel(label)
+        ax.set_ylabel("contact force [N]")
+        ax.set_title(f"{title}: contact force")
+        ax.legend(fontsize=8)
+        ax = axes[row, 2]
+        width = 0.8 / max(1, len(errors))
+        for i, e in enumerate(errors):
+            ax.bar(
+                joints + (i - 0.5 * (len(errors) - 1)) * width,
+                100 * e.angle_rms,
+                width,
+                label=f"{e.model} (all {100 * e.angle_total:.0f} %)",
+            )
+        ax.set_xlabel("joint j")
+        ax.set_ylabel("RMS angle error [% of max |theta|]")
+        ax.set_title(f"{title}: angle error per joint")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
