@@ -301,7 +301,22 @@ def condense_stiffness(
         moments[:, i] = moments_about_joints(
             markers, p[None, :], f[None, :], np.array([i], dtype=np.int64)
         )
-    if np.linalg.cond(angles) > 1e12:
+    return condensation_from_cases(angles, moments, lengths)
+
+
+def condensation_from_cases(
+    angles: FloatArray, moments: FloatArray, lengths: FloatArray
+) -> Condensation:
+    """K from load cases: joint angles Theta (N, cases) and generalised moments M (N, cases).
+
+    The exact K of K Theta = M (least squares) gives the asymmetry; the shipped K is C^-1 with C
+    the symmetric compliance closest in the joint angles (:func:`compliance_fit`), projected to
+    SPD only if needed.
+
+    Raises:
+        DesignError: fewer independent load cases than joints.
+    """
+    if angles.shape[1] < angles.shape[0] or np.linalg.matrix_rank(angles) < angles.shape[0]:
         raise DesignError("condensation: the load cases' joint angles are linearly dependent")
     # K Theta = M  <=>  Theta^T K^T = M^T (least squares; square here, so exact)
     raw_t, *_ = np.linalg.lstsq(angles.T, moments.T, rcond=None)

@@ -127,8 +127,8 @@ def plot_frem_fits(
     scenes: Sequence[tuple[str, str, Sequence[float], Any, Any, Sequence[Any]]],
     path: str | Path,
 ) -> Path:
-    """FREM models against the structure, one row per scene: (a) joint angles at the scene's
-    last state, (b) contact force along the load, (c) per-joint RMS angle error.
+    """FREM models against the structure, one row per scene: (a) joint angles at the last state
+    where every model converged, (b) contact force along the load, (c) per-joint RMS angle error.
 
     Args:
         scenes: (title, load label, load values, structure theta (P, N), structure force (P,),
@@ -143,15 +143,16 @@ def plot_frem_fits(
         theta = np.asarray(truth)
         joints = np.arange(1, theta.shape[1] + 1)
         ax = axes[row, 0]
-        ax.plot(joints, theta[-1], "k*-", lw=2, label="structure")
+        every = np.logical_and.reduce([e.converged for e in errors])
+        k = int(np.flatnonzero(every)[-1]) if every.any() else len(loads) - 1
+        ax.plot(joints, theta[k], "k*-", lw=2, label="structure")
         for e, st in zip(errors, styles, strict=False):
-            last = np.flatnonzero(e.converged)
-            if last.size:
-                ax.plot(joints, e.theta[last[-1]], st, label=e.model)
+            if e.converged[k]:
+                ax.plot(joints, e.theta[k], st, label=e.model)
         ax.axhline(0.0, color="0.7", lw=0.8)
         ax.set_xlabel("joint j")
         ax.set_ylabel(r"$\theta_j$ [rad]")
-        ax.set_title(f"{title}: joint angles at {label} = {loads[-1]:.3g}")
+        ax.set_title(f"{title}: joint angles at {label} = {loads[k]:.3g}")
         ax.legend(fontsize=8)
         ax = axes[row, 1]
         ax.plot(loads, force, "k*-", lw=2, label="structure")
