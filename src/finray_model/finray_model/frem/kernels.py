@@ -484,17 +484,22 @@ def lu_substitute(lu: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @compiled
 def lu_solve(
-    A: np.ndarray, b: np.ndarray, tol: float = 1e-14, equilibrate: bool = True
+    A: np.ndarray,
+    b: np.ndarray,
+    tol: float = 1e-14,
+    equilibrate: bool = True,
+    overwrite: bool = False,
 ) -> tuple[np.ndarray, bool]:
     """Solve A x = b by LU with partial pivoting; returns (x, ok).
 
     With ``equilibrate`` the rows are first scaled to max |a_rc| = 1 (a zero row is singular); ok
     is False when a pivot is not finite or not > ``tol`` (relative to the row scale when
-    equilibrated); x is then meaningless.
+    equilibrated); x is then meaningless.  With ``overwrite`` A and b are factored and scaled
+    in place (the caller's scratch arrays) instead of copied.
     """
     m = b.size
-    M = A.copy()
-    x = b.copy()
+    M = A if overwrite else A.copy()
+    x = b if overwrite else b.copy()
     if equilibrate:
         for r in range(m):
             s = 0.0
@@ -515,16 +520,22 @@ def lu_solve(
 
 @compiled
 def _free_joints(
-    k: np.ndarray, T: np.ndarray, G: np.ndarray, active: np.ndarray, Q: np.ndarray
-) -> np.ndarray:
-    """Zero-stiffness joints whose distal part carries no load (row and column of T zero, no
-    generalised force: a free hinge with a torque on it is loaded, not indeterminate).
+    k: np.ndarray,
+    T: np.ndarray,
+    G: np.ndarray,
+    active: np.ndarray,
+    Q: np.ndarray,
+    fixed: np.ndarray,
+) -> None:
+    """Mark in ``fixed`` the zero-stiffness joints whose distal part carries no load (row and
+    column of T zero, no generalised force: a free hinge with a torque on it is loaded, not
+    indeterminate).
 
     Their angle is indeterminate; the model takes the limit k -> 0+ (the rest angle, 0).
     """
     n = k.size
-    fixed = np.zeros(n, dtype=np.bool_)
     for j in range(n):
+        fixed[j] = False
         if k[j] != 0.0 or Q[j] != 0.0:
             continue
         zero = True
@@ -538,7 +549,6 @@ def _free_joints(
                     zero = False
                     break
         fixed[j] = zero
-    return fixed
 
 
 @compiled
@@ -581,9 +591,11 @@ def _newton(
     G: np.ndarray,
     info: np.ndarray,
     fixed: np.ndarray,
+    fresh: bool,
 ) -> tuple[int, int]:
     """Newton with backtracking line search on one active set; theta, lam, active updated in place.
 
+    ``fresh``: R, Q, T, G and info already hold the assembly at theta (with its tangent).
     Returns (status, iterations).  Status _EVENT: an open contact's gap would have turned
     negative along the step; the step was cut at the contact and the contact closed.
     """
@@ -591,7 +603,7 @@ def _newton(
     nc = contacts.shape[0]
     Rt = np.empty(n)
     Qt = np.empty(n)
-    Tt = np.empty((1, 1))
+    Tt = np.empty((n, n))
     Gt = np.empty((nc, n))
     it_info = np.empty((nc, INFO_COLS))
     th_try = np.empty(n)
@@ -610,30 +622,34 @@ def _newton(
     for j in range(n - 1, -1, -1):
         acc += lengths[j]
         reach[j] = acc
+    # R, Q, T, G, info already evaluated at theta (the accepted trial of the line search, which
+    # is assembled with its tangent: the next iteration does not assemble the same state again)
+    current = fresh
     for it in range(max_iter + 1):
-        assemble(
-            lengths,
-            base_offset,
-            k,
-            kc,
-            mv,
-            loads,
-            contacts,
-            lf,
-            theta,
-            lam,
-            active,
-            yes,
-            R,
-            Q,
-            T,
-            G,
-            info,
-        )
-        fx = _free_joints(k, T, G, active, Q)
+        if not current:
+            assemble(
+                lengths,
+                base_offset,
+                k,
+                kc,
+                mv,
+                loads,
+                contacts,
+                lf,
+                theta,
+                lam,
+                active,
+                yes,
+                R,
+                Q,
+                T,
+                G,
+                info,
+            )
+        current = False
+        _free_joints(k, T, G, active, Q, fixed)
         for j in range(n):
-            fixed[j] = fx[j]
-            if fx[j]:
+            if fixed[j]:
                 theta[j] = 0.0
         # convergence (relative to the largest torque in play, plus an absolute floor)
         ts = 0.0
@@ -673,7 +689,7 @@ def _newton(
             for i in range(n):
                 A[n + a, i] = gscale * G[c, i]
             rhs[n + a] = -gscale * info[c, 0]
-        d, ok = lu_solve(A, rhs)
+        d, ok = lu_solve(A, rhs, 1e-14, yes, yes)  # A, rhs: this iteration's scratch
         if not ok:
             return STATUS_SINGULAR, it
         big = 0.0
@@ -687,6 +703,7 @@ def _newton(
                 d[i] *= f
         merit0 = _merit(R, info, active, fixed, gscale)
         alpha = 1.0
+        sampled = False
         while True:
             for j in range(n):
                 th_try[j] = theta[j] + alpha * d[j]
@@ -706,7 +723,7 @@ def _newton(
                 th_try,
                 lam_try,
                 active,
-                no,
+                yes,
                 Rt,
                 Qt,
                 Tt,
@@ -736,6 +753,7 @@ def _newton(
                 for j in range(n):
                     bound += abs(d[j]) * reach[j]
                 if alpha * bound > gmin:
+                    sampled = True
                     msub = int(min(16.0, np.ceil(alpha * bound / max(gmin, 1e-3 * total))))
                     a_prev = 0.0
                     for c in range(nc):
@@ -842,6 +860,18 @@ def _newton(
             theta[j] = th_try[j]
         for a in range(na):
             lam[idx[a]] = lam_try[idx[a]]
+        if not sampled:
+            for j in range(n):
+                R[j] = Rt[j]
+                Q[j] = Qt[j]
+                for i in range(n):
+                    T[j, i] = Tt[j, i]
+            for c in range(nc):
+                for j in range(n):
+                    G[c, j] = Gt[c, j]
+                for col in range(INFO_COLS):
+                    info[c, col] = it_info[c, col]
+            current = True
     return STATUS_MAX_ITER, max_iter
 
 
@@ -912,16 +942,18 @@ def solve_static_coupled(
         theta,
         lam,
         active,
-        no,
+        n >= 0,
         R,
         Q,
         T,
         G,
         info,
     )
+    fresh = True  # R, Q, T, G, info are those of the start: Newton need not assemble it again
     for c in range(nc):
         if not active[c] and info[c, 0] < -gtol:
             active[c] = True
+            fresh = False
     nit = 0
     switches = 0
     touched = False
@@ -951,7 +983,9 @@ def solve_static_coupled(
             G,
             info,
             fixed,
+            fresh,
         )
+        fresh = False
         nit += it
         if st == _EVENT:
             switches += 1

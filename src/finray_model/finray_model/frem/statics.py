@@ -31,6 +31,7 @@ See docs/frem.md.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -375,6 +376,15 @@ class StaticProblem:
         return PackedTables(self._loads, self._contacts, self._params, self._no_equilibrium)
 
     # ------------------------------------------------------------------ evaluation
+    def _motor(self, motor_torque: float | None) -> float:
+        """The motor torque of a solve: the problem's, or ``motor_torque`` (checked finite)."""
+        if motor_torque is None:
+            return float(self.motor_torque)
+        tau = float(motor_torque)
+        if not math.isfinite(tau):
+            raise StaticsError(f"motor torque must be finite, got {motor_torque!r}")
+        return tau
+
     def _table(self, motor_torque: float | None) -> np.ndarray:
         if motor_torque is None:
             return self._loads
@@ -466,14 +476,17 @@ class StaticProblem:
         return Stability(w, negative, conservative, stable, mode)
 
     # ------------------------------------------------------------------ solving
-    def _kernel(self, table, lf, theta, lam, active):
-        """Run the compiled solver on copies of the start state; returns a tuple 'out'."""
-        n, nc = self.chain.n, self._nc
+    def _kernel(self, tau, lf, theta, lam, active):
+        """Run the compiled solver at motor torque ``tau`` on copies of the start state; returns
+        (theta, lam, active, status, nit, switches, R, info, fixed, max |R|)."""
+        n = self.chain.n
+        table = self._loads.copy()
+        table[0, 3] = tau
         theta = theta.copy()
         lam = lam.copy()
         active = active.copy()
         R = np.empty(n)
-        info = np.empty((nc, _k.INFO_COLS))
+        info = np.empty((self._nc, _k.INFO_COLS))
         fixed = np.empty(n, dtype=np.bool_)
         st, nit, sw, rn = _k.solve_static_coupled(
             self.chain.lengths,
@@ -585,8 +598,7 @@ class StaticProblem:
                 the rest state with ``branch="stable"``; if no stable equilibrium is found the
                 result has ``success`` False and status 8.  Costs an eigen-analysis per solve.
         """
-        table = self._table(motor_torque)
-        tau = float(table[0, 3])
+        tau = self._motor(motor_torque)
         if warm_start is not None:  # the hot path: arrays we produced ourselves
             if warm_start.problem is not self and (
                 warm_start.theta.shape != (self.chain.n,)
@@ -609,7 +621,7 @@ class StaticProblem:
             )
             if not res.success or res.stability().stable:
                 return res
-            alt = self._continuation(table, tau, "stable", initial_steps, min_step, res.nit)
+            alt = self._continuation(tau, "stable", initial_steps, min_step, res.nit)
             if alt.success and alt.stability().stable:
                 alt.message += (
                     "; the first equilibrium found was unstable: "
@@ -623,29 +635,25 @@ class StaticProblem:
             )
             return res
         if continuation == "auto" and branch == "follow" and self._no_equilibrium is None:
-            out = self._kernel(table, 1.0, theta, lam, active)
+            out = self._kernel(tau, 1.0, theta, lam, active)
             if out[3] == 0:
                 return self._result(out, tau, 1.0, 0)
-            return self._continuation(
-                table, tau, branch, initial_steps, min_step, out[4], fallback=out
-            )
+            return self._continuation(tau, branch, initial_steps, min_step, out[4], fallback=out)
         if branch not in ("follow", "stable"):
             raise StaticsError(f"branch must be 'follow' or 'stable', got {branch!r}")
         if continuation not in ("auto", True, False):
             raise StaticsError(f"continuation must be 'auto', True or False, got {continuation!r}")
         if self._no_equilibrium is not None:
-            out = self._kernel(table, 1.0, theta, lam, active)
+            out = self._kernel(tau, 1.0, theta, lam, active)
             return self._result(
                 out, tau, 1.0, 0, status=STATUS_NO_EQUILIBRIUM, extra=self._no_equilibrium
             )
         if continuation is not True:
-            out = self._kernel(table, 1.0, theta, lam, active)
+            out = self._kernel(tau, 1.0, theta, lam, active)
             if out[3] == 0 or continuation is False:
                 return self._result(out, tau, 1.0, 0)
-            return self._continuation(
-                table, tau, branch, initial_steps, min_step, out[4], fallback=out
-            )
-        return self._continuation(table, tau, branch, initial_steps, min_step, 0)
+            return self._continuation(tau, branch, initial_steps, min_step, out[4], fallback=out)
+        return self._continuation(tau, branch, initial_steps, min_step, 0)
 
     def _start(self, theta0, multipliers0, active0):
         n, nc = self.chain.n, self._nc
@@ -691,10 +699,10 @@ class StaticProblem:
         return None
 
     def _continuation(
-        self, table, tau, branch, initial_steps, min_step, nit0, fallback=None
+        self, tau, branch, initial_steps, min_step, nit0, fallback=None
     ) -> EquilibriumResult:
         """Load continuation 0 -> 1 from the rest state, adaptive steps, branch tracking."""
-        out = self._kernel(table, 0.0, self._zero_theta, self._zero_lam, self._no_active)
+        out = self._kernel(tau, 0.0, self._zero_theta, self._zero_lam, self._no_active)
         nit = nit0 + out[4]
         if out[3] != 0:
             return self._result(
@@ -713,7 +721,7 @@ class StaticProblem:
         )
         while lf < 1.0:
             target = min(1.0, lf + ds)
-            trial = self._kernel(table, target, last[0], last[1], last[2])
+            trial = self._kernel(tau, target, last[0], last[1], last[2])
             nit += trial[4]
             if trial[3] != 0:
                 ds *= 0.5
@@ -735,13 +743,11 @@ class StaticProblem:
             if track:
                 stab = self.stability(trial[0], trial[1], trial[2], target, motor_torque=tau)
                 if stab.negative > neg_prev:
-                    where, extra_nit = self._locate_bifurcation(
-                        table, tau, lf, last, target, neg_prev
-                    )
+                    where, extra_nit = self._locate_bifurcation(tau, lf, last, target, neg_prev)
                     nit += extra_nit
                     bif.append(where)
                     if branch == "stable":
-                        alt = self._switch_branch(table, target, trial, stab, tau)
+                        alt = self._switch_branch(target, trial, stab, tau)
                         if alt is not None:
                             trial, stab = alt
                             nit += trial[4]
@@ -762,13 +768,13 @@ class StaticProblem:
             bif=bif,
         )
 
-    def _locate_bifurcation(self, table, tau, lo, lo_state, hi, neg_lo, rel_tol: float = 1e-6):
+    def _locate_bifurcation(self, tau, lo, lo_state, hi, neg_lo, rel_tol: float = 1e-6):
         """Bisect the load factor where the branch's count of negative eigenvalues rises."""
         nit = 0
         state = lo_state
         while hi - lo > rel_tol * max(hi, 1e-12):
             mid = 0.5 * (lo + hi)
-            trial = self._kernel(table, mid, state[0], state[1], state[2])
+            trial = self._kernel(tau, mid, state[0], state[1], state[2])
             nit += trial[4]
             if trial[3] != 0:
                 break
@@ -788,7 +794,7 @@ class StaticProblem:
             ", switched at a bifurcation" if switched else ", continuous from the rest state"
         )
 
-    def _switch_branch(self, table, lf, trial, stab: Stability, tau):
+    def _switch_branch(self, lf, trial, stab: Stability, tau):
         """Perturb along the critical mode(s) and re-solve; keep a state with fewer unstable
         modes."""
         mode = stab.mode / max(1e-300, np.abs(stab.mode).max())
@@ -796,7 +802,7 @@ class StaticProblem:
         for amp in (0.3, 0.1, 1.0):
             for sign in (1.0, -1.0):
                 th = trial[0] + sign * amp * mode
-                alt = self._kernel(table, lf, th, trial[1], trial[2])
+                alt = self._kernel(tau, lf, th, trial[1], trial[2])
                 if alt[3] != _k.STATUS_CONVERGED:
                     continue
                 s2 = self.stability(alt[0], alt[1], alt[2], lf, motor_torque=tau)
