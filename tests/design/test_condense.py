@@ -171,3 +171,35 @@ def test_shipped_fitted_scenes_load_solve_and_match_their_header() -> None:
         assert p[0] * f[1] - p[1] * f[0] == pytest.approx(-base["motor_torque"], rel=1e-8)
     coupled = load_scene(SCENES / "load_cell_test_fitted_coupled.yaml").chain
     assert np.linalg.eigvalsh(coupled.stiffness_dense[1:, 1:])[0] > 0.0
+
+
+def _numbers(spec: dict) -> dict:
+    chain = spec["chain"]
+    out = {key: np.array(chain[key], dtype=float) for key in chain}
+    out["contact"] = np.array(
+        [spec["contacts"][0]["link"], spec["contacts"][0]["offset"]], dtype=float
+    )
+    return out
+
+
+def test_regenerating_the_shipped_fitted_scenes_reproduces_their_numbers(tmp_path: Path) -> None:
+    """The shipped files' numbers come from the command in their header (fast model, default
+    mesh): regenerated here, they agree to 1e-4 relative (the files print 6 digits; the
+    least squares stops at its tolerance) -- entries below 1e-6 of the largest, to 1e-9."""
+    from finray_design.study_cli import write_fitted_scenes
+
+    paths = write_fitted_scenes(
+        load_design(DESIGN),
+        Material(54.8e6),
+        tmp_path,
+        command="test",
+        design_name="paper_optimum",
+    )
+    for path in paths:
+        fresh = _numbers(yaml.safe_load(path.read_text()))
+        shipped = _numbers(yaml.safe_load((SCENES / path.name).read_text()))
+        assert fresh.keys() == shipped.keys()
+        for key, value in shipped.items():
+            np.testing.assert_allclose(
+                fresh[key], value, rtol=1e-4, atol=1e-9 + 1e-6 * np.abs(value).max(), err_msg=key
+            )

@@ -172,3 +172,19 @@ def test_sphere_contact_solves_with_coupled_k():
     assert res.success and res.in_contact
     R, _, _, _ = res.problem.residual(res.theta, res.multipliers, res.active)
     assert np.max(np.abs(R)) < 1e-9
+
+
+def test_paths_that_take_a_diagonal_k_refuse_a_coupled_chain():
+    from finray_model.estimator.core import Estimator
+    from finray_model.estimator.errors import EstimatorError
+    from finray_model.frem.chain_statics import ChainStatics
+    from finray_model.frem.dynamics import FingerDynamics
+    from finray_model.frem.errors import DynamicsError, StaticsError
+
+    chain = Chain(PAPER_LENGTHS, stiffness_matrix=_coupled_k())
+    with pytest.raises(StaticsError, match="O\\(N\\) statics"):
+        ChainStatics(chain, [MotorTorque(0.1)])
+    with pytest.raises(DynamicsError, match="quasi-static solver"):
+        FingerDynamics(chain, motor=0.1)
+    with pytest.raises(EstimatorError, match="coupled"):
+        Estimator(chain, [PlaneContact(5, 0.005, (0.048, 0.0), (0.0, -1.0))])

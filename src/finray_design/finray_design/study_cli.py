@@ -981,7 +981,12 @@ def run_fit_frem(args: argparse.Namespace) -> int:
         args.fitted_dir if args.fitted_dir is not None else args.out,
         report=args.out,
         element_size=args.element_size,
-        command="finray-design fit-frem --plate-only --fitted-dir src/finray_model/config/scenes",
+        command=(
+            f"finray-design fit-frem --plate-only --youngs-modulus {material.youngs_modulus:g}"
+            + (f" --design {args.design}" if args.design is not None else "")
+            + (f" --element-size {args.element_size:g}" if args.element_size is not None else "")
+            + " --fitted-dir src/finray_model/config/scenes --out docs/design_study"
+        ),
         design_name=Path(args.design).stem if args.design is not None else "paper_optimum",
     )
     if args.plate_only:

@@ -14,6 +14,14 @@ motor_torque: 0.4944
 contacts:
   - {type: plane, link: 5, offset: 0.005, point: [0.048, 0.0], normal: [0.0, -1.0]}
 solver: {rtol: 1.0e-10, atol: 1.0e-12, gap_tol: 1.0e-12, max_iter: 100}
+# The finger this FREM models (finray_design; read by finray_sim) and the FREM parameters fitted
+# from it by `finray-design fit-frem` (docs/frem_coupled.md; the coupled-K variant:
+# load_cell_test_fitted_coupled.yaml, quasi-static only).
+structure:
+  design: paper_optimum
+  material: {youngs_modulus: 5.48e+7}   # [Pa], the fast model's calibrated E
+  contact: {type: plate, x: 0.048}
+fitted: load_cell_test_fitted.yaml
 # What the live model node must serve (finray_model.live): the paper's test is slow (quasi-static,
 # "low-speed experimental tests"): the torque ramps over several seconds and holds.  1 mm at the
 # tip is ~5 % of its 21.8 mm deflection at 0.4944 N m, the FREM's own deviation from the

@@ -272,6 +272,11 @@ def _tangent_product(lengths, k, loads, theta, v):
 
 
 def _table(chain: Chain, loads: Iterable[Load | Contact]) -> tuple[np.ndarray, float]:
+    if chain.coupled:  # the tridiagonal spring chain below is diag(k) in relative angles
+        raise StaticsError(
+            "the O(N) statics takes the paper's diagonal joint stiffness; solve a coupled "
+            "chain (stiffness_matrix / motor_vector) with StaticProblem"
+        )
     rows = [np.array([_k.LOAD_JOINT_TORQUE, 0, 0.0, 0.0, 0.0, 0.0])]
     motor = 0.0
     for ld in loads:
