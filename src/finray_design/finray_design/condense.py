@@ -326,8 +326,8 @@ def condensation_from_cases(
     # symmetric least-squares compliance; projected to SPD only if C is not positive definite
     compliance, residual = compliance_fit(angles, moments)
     compliance, projected = spd_projection(compliance)
-    stiffness = np.linalg.inv(compliance)
-    stiffness = np.asarray(0.5 * (stiffness + stiffness.T), dtype=np.float64)
+    inverse = np.asarray(np.linalg.inv(compliance), dtype=np.float64)
+    stiffness = np.asarray(0.5 * (inverse + inverse.T), dtype=np.float64)
     return Condensation(stiffness, raw, asym, projected, angles, moments, lengths, residual)
 
 

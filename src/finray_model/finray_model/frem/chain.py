@@ -75,7 +75,7 @@ def _check_stiffness_matrix(matrix: ArrayLike, n: int) -> np.ndarray:
     made exactly symmetric), positive semi-definite with the null space of its free hinges only:
     the joints whose row (and column) is zero are free hinges (as k_j = 0 of a diagonal chain),
     the others' block must be positive definite (Cholesky)."""
-    k = np.array(matrix, dtype=float)
+    k: np.ndarray = np.array(matrix, dtype=float)
     if k.shape != (n, n):
         raise ChainError(f"stiffness_matrix must be {n} x {n} (one row per joint), got {k.shape}")
     if not np.all(np.isfinite(k)):
@@ -123,8 +123,8 @@ class Chain:
     """
 
     lengths: np.ndarray
-    stiffness: np.ndarray = field(default=None)  # type: ignore[assignment]  # None: diag(K)
-    damping: np.ndarray = field(default=None)  # type: ignore[assignment]  # None: zeros, set below
+    stiffness: np.ndarray = field(default=None)  # type: ignore[arg-type]  # None: diag(K)
+    damping: np.ndarray = field(default=None)  # type: ignore[arg-type]  # None: zeros, set below
     base_offset: float = 0.0
     stiffness_matrix: np.ndarray | None = None
     motor_vector: np.ndarray | None = None

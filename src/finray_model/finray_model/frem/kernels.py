@@ -1169,7 +1169,7 @@ def residual_and_tangent(
     active: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`residual_and_tangent_coupled` of a diagonal chain, K = diag(``k``)."""
-    return residual_and_tangent_coupled(  # type: ignore[no-any-return]
+    return residual_and_tangent_coupled(
         lengths,
         base_offset,
         k,

@@ -175,12 +175,12 @@ class Scene:
     solver: dict[str, Any] = field(default_factory=dict)
     solve_options: dict[str, Any] = field(default_factory=dict)
     description: str = ""
-    reference: Mapping | None = None
+    reference: Mapping[str, Any] | None = None
     source: Path | None = None
     layout: str = "paper"
     motor_gain: float = 1.0
     experiment: Experiment | None = None
-    spec: Mapping | None = None
+    spec: Mapping[str, Any] | None = None
     structure: Mapping[str, Any] | None = None
     fitted: str | None = None
 
@@ -202,7 +202,7 @@ class Scene:
             **self.solver,
         )
 
-    def solve(self, motor_torque: float | None = None, **kwargs) -> EquilibriumResult:
+    def solve(self, motor_torque: float | None = None, **kwargs: Any) -> EquilibriumResult:
         """Solve the scene (``kwargs`` override the scene's solve options).
 
         ``motor_torque`` [N m] replaces the scene's (it reaches joint 1 times ``motor_gain``).
@@ -216,11 +216,11 @@ def _where(ctx: str) -> str:
     return f" ({ctx})" if ctx else ""
 
 
-def _num(d: Mapping, key: str, ctx: str, default=None) -> float:
+def _num(d: Mapping[str, Any], key: str, ctx: str, default: float | None = None) -> float:
     if key not in d:
         if default is None:
             raise SceneError(f"missing key '{key}'{_where(ctx)}")
-        return default
+        return float(default)
     try:
         v = float(d[key])
     except (TypeError, ValueError):
@@ -228,7 +228,7 @@ def _num(d: Mapping, key: str, ctx: str, default=None) -> float:
     return v
 
 
-def _law(spec, n: int, name: str, first: str, ctx: str) -> np.ndarray:
+def _law(spec: Any, n: int, name: str, first: str, ctx: str) -> np.ndarray:
     if spec is None:
         return np.zeros(n)
     if isinstance(spec, Mapping):
@@ -246,7 +246,9 @@ def _law(spec, n: int, name: str, first: str, ctx: str) -> np.ndarray:
     return arr
 
 
-def chain_from_mapping(spec: Mapping, base_dir: Path | None = None, ctx: str = "chain") -> Chain:
+def chain_from_mapping(
+    spec: Mapping[str, Any], base_dir: Path | None = None, ctx: str = "chain"
+) -> Chain:
     """A :class:`Chain` from a scene's ``chain`` section (see the module docstring)."""
     return _chain_layout_gain(spec, base_dir, ctx)[0]
 
@@ -289,7 +291,9 @@ def _chain_layout_gain(
                     f"give either stiffness or stiffness_matrix, not both{_where(ctx)}"
                 )
             matrix = np.asarray(spec["stiffness_matrix"], dtype=float)
-            chain = Chain(lengths, None, c, offset, stiffness_matrix=matrix, motor_vector=motor)
+            chain = Chain(
+                lengths, damping=c, base_offset=offset, stiffness_matrix=matrix, motor_vector=motor
+            )
             return chain, "paper", 1.0
         k = _law(
             spec.get("stiffness", {"law": "parabolic", "k1": 0.897}), n, "stiffness", "k1", ctx
@@ -301,7 +305,7 @@ def _chain_layout_gain(
         raise SceneError(f"malformed chain section: {err!s}{_where(ctx)}") from None
 
 
-def _discretised(spec: Mapping, ctx: str):
+def _discretised(spec: Mapping[str, Any], ctx: str) -> layouts.Discretisation:
     """Chain from a continuum rod with a layout (finray_model.frem.layouts, frem.elastica)."""
     rod, base = rod_and_base(spec, ctx)
     return layouts.discretise(
@@ -309,7 +313,7 @@ def _discretised(spec: Mapping, ctx: str):
     )
 
 
-def rod_and_base(spec: Mapping, ctx: str = "chain"):
+def rod_and_base(spec: Mapping[str, Any], ctx: str = "chain") -> tuple[el.Rod, el.Base]:
     """The continuum rod and base (frem.elastica ``Rod``, ``Base``) of a ``chain.rod`` section."""
     rd = spec["rod"]
     if (
@@ -346,7 +350,7 @@ def locate_arclength(chain: Chain, s: float) -> tuple[int, float]:
     return i + 1, float(np.clip(s - starts[i], 0.0, chain.lengths[i]))
 
 
-def _link_offset(chain: Chain, d: Mapping, ctx: str) -> tuple[int, float]:
+def _link_offset(chain: Chain, d: Mapping[str, Any], ctx: str) -> tuple[int, float]:
     if "s" in d:
         return locate_arclength(chain, _num(d, "s", ctx))
     if "link" not in d:
@@ -354,7 +358,7 @@ def _link_offset(chain: Chain, d: Mapping, ctx: str) -> tuple[int, float]:
     return int(d["link"]), _num(d, "offset", ctx, 0.0)
 
 
-def _load(chain: Chain, d: Mapping, ctx: str) -> Load:
+def _load(chain: Chain, d: Mapping[str, Any], ctx: str) -> Load:
     kind = d.get("type")
     if kind == "fixed_force":
         link, off = _link_offset(chain, d, ctx)
@@ -370,7 +374,7 @@ def _load(chain: Chain, d: Mapping, ctx: str) -> Load:
     )
 
 
-def _contact(chain: Chain, d: Mapping, ctx: str) -> Contact:
+def _contact(chain: Chain, d: Mapping[str, Any], ctx: str) -> Contact:
     kind = d.get("type")
     if kind == "plane":
         link, off = _link_offset(chain, d, ctx)
@@ -386,7 +390,7 @@ def _contact(chain: Chain, d: Mapping, ctx: str) -> Contact:
 
 
 def scene_from_mapping(
-    data: Mapping, base_dir: Path | None = None, source: Path | None = None
+    data: Mapping[str, Any], base_dir: Path | None = None, source: Path | None = None
 ) -> Scene:
     """A :class:`Scene` from a parsed YAML mapping."""
     where = str(source) if source else "scene"
@@ -525,7 +529,7 @@ _EXPERIMENT_KEYS = {
 }
 
 
-def _positive(d: Mapping, key: str, ctx: str) -> float:
+def _positive(d: Mapping[str, Any], key: str, ctx: str) -> float:
     v = _num(d, key, ctx)
     if not (math.isfinite(v) and v > 0):
         raise SceneError(f"'{key}' must be a finite number > 0, got {d[key]!r}{_where(ctx)}")
@@ -610,12 +614,12 @@ def _experiment(spec: Any, ctx: str) -> Experiment:
 
 def write_calibration(
     path: str | Path,
-    lengths,
+    lengths: Any,
     k1: float,
     c1: float | None = None,
     *,
     base_offset: float = 0.0,
-    extra: Mapping | None = None,
+    extra: Mapping[str, Any] | None = None,
 ) -> None:
     """Write a calibration YAML (``chain:`` section a scene can reference) for a parabolic chain."""
     chain: dict[str, Any] = {

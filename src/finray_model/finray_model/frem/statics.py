@@ -35,9 +35,10 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import NamedTuple, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import kernels as _k
 from .chain import Chain
@@ -78,6 +79,13 @@ STATUS_MESSAGES = {
     STATUS_NO_EQUILIBRIUM: "no static equilibrium",
     STATUS_UNSTABLE: "converged to an unstable equilibrium and found no stable one",
 }
+
+
+#: what the compiled solver returns to :meth:`StaticProblem._kernel`'s callers: (theta, lam,
+#: active, status, iterations, active-set switches, R, info, fixed, max |R|)
+KernelOut = tuple[
+    np.ndarray, np.ndarray, np.ndarray, int, int, int, np.ndarray, np.ndarray, np.ndarray, float
+]
 
 
 @functools.cache
@@ -189,16 +197,17 @@ class EquilibriumResult:
         """Force each contact applies to the finger, lam_c n_c, shape (nc, 2) [N]."""
         if self._info.shape[0] == 0:
             return np.zeros((0, 2))
-        return self.multipliers[:, None] * self._info[:, 5:7]
+        return np.asarray(self.multipliers[:, None] * self._info[:, 5:7])
 
     @cached_property
     def joint_positions(self) -> np.ndarray:
         """Joint and fingertip positions (N+1, 2) [m]."""
-        return self.problem.chain.joint_positions(self.theta)
+        return np.asarray(self.problem.chain.joint_positions(self.theta))
 
     @property
     def fingertip(self) -> np.ndarray:
-        return self.joint_positions[-1]
+        """Fingertip position (2,) [m]."""
+        return np.asarray(self.joint_positions[-1])
 
     def stability(self) -> Stability:
         """Eigen-analysis of the reduced tangent at this state (computed on demand)."""
@@ -210,7 +219,7 @@ class EquilibriumResult:
             motor_torque=self.motor_torque,
         )
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """JSON-friendly summary (SI units, 1-based link numbers)."""
         cps = self.contact_points
         return {
@@ -245,7 +254,7 @@ class EquilibriumResult:
         }
 
 
-def _positive(name: str, value, allow_zero: bool = False) -> float:
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
     v = float(value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         raise StaticsError(
@@ -397,13 +406,13 @@ class StaticProblem:
 
     def residual(
         self,
-        theta,
-        multipliers=None,
-        active=None,
+        theta: ArrayLike,
+        multipliers: ArrayLike | None = None,
+        active: ArrayLike | None = None,
         load_factor: float = 1.0,
         *,
         motor_torque: float | None = None,
-    ):
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """R (N,), tangent dR/dtheta (N, N), contact gradients G (nc, N) and gaps (nc,) at a state.
 
         Closed contacts (``active``, default: those with a non-zero multiplier) add
@@ -437,9 +446,9 @@ class StaticProblem:
 
     def stability(
         self,
-        theta,
-        multipliers=None,
-        active=None,
+        theta: ArrayLike,
+        multipliers: ArrayLike | None = None,
+        active: ArrayLike | None = None,
         load_factor: float = 1.0,
         *,
         motor_torque: float | None = None,
@@ -476,7 +485,9 @@ class StaticProblem:
         return Stability(w, negative, conservative, stable, mode)
 
     # ------------------------------------------------------------------ solving
-    def _kernel(self, tau, lf, theta, lam, active):
+    def _kernel(
+        self, tau: float, lf: float, theta: np.ndarray, lam: np.ndarray, active: np.ndarray
+    ) -> KernelOut:
         """Run the compiled solver at motor torque ``tau`` on copies of the start state; returns
         (theta, lam, active, status, nit, switches, R, info, fixed, max |R|)."""
         n = self.chain.n
@@ -508,8 +519,17 @@ class StaticProblem:
         return theta, lam, active, st, nit, sw, R, info, fixed, rn
 
     def _result(
-        self, out, tau, lf, steps, nit_total=None, status=None, branch="", bif=(), extra=""
-    ):
+        self,
+        out: KernelOut,
+        tau: float,
+        lf: float,
+        steps: int,
+        nit_total: int | None = None,
+        status: int | None = None,
+        branch: str = "",
+        bif: Iterable[float] = (),
+        extra: str = "",
+    ) -> EquilibriumResult:
         theta, lam, active, st, nit, switches, R, info, fixed, rn = out
         if status is not None:
             st = status
@@ -543,7 +563,7 @@ class StaticProblem:
             switches,
         )
 
-    def _diagnose(self, msg: str, theta, R) -> str:
+    def _diagnose(self, msg: str, theta: np.ndarray, R: np.ndarray) -> str:
         k = self.chain.stiffness
         if R.size == 0 or not np.all(np.isfinite(R)):
             return msg
@@ -567,9 +587,9 @@ class StaticProblem:
         self,
         motor_torque: float | None = None,
         *,
-        theta0=None,
-        multipliers0=None,
-        active0=None,
+        theta0: ArrayLike | None = None,
+        multipliers0: ArrayLike | None = None,
+        active0: ArrayLike | None = None,
         warm_start: EquilibriumResult | None = None,
         continuation: bool | str = "auto",
         branch: str = "follow",
@@ -655,7 +675,12 @@ class StaticProblem:
             return self._continuation(tau, branch, initial_steps, min_step, out[4], fallback=out)
         return self._continuation(tau, branch, initial_steps, min_step, 0)
 
-    def _start(self, theta0, multipliers0, active0):
+    def _start(
+        self,
+        theta0: ArrayLike | None,
+        multipliers0: ArrayLike | None,
+        active0: ArrayLike | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n, nc = self.chain.n, self._nc
         theta = self._zero_theta if theta0 is None else np.asarray(theta0, dtype=float)
         lam = self._zero_lam if multipliers0 is None else np.asarray(multipliers0, dtype=float)
@@ -699,7 +724,13 @@ class StaticProblem:
         return None
 
     def _continuation(
-        self, tau, branch, initial_steps, min_step, nit0, fallback=None
+        self,
+        tau: float,
+        branch: str,
+        initial_steps: int,
+        min_step: float,
+        nit0: int,
+        fallback: KernelOut | None = None,
     ) -> EquilibriumResult:
         """Load continuation 0 -> 1 from the rest state, adaptive steps, branch tracking."""
         out = self._kernel(tau, 0.0, self._zero_theta, self._zero_lam, self._no_active)
@@ -768,7 +799,15 @@ class StaticProblem:
             bif=bif,
         )
 
-    def _locate_bifurcation(self, tau, lo, lo_state, hi, neg_lo, rel_tol: float = 1e-6):
+    def _locate_bifurcation(
+        self,
+        tau: float,
+        lo: float,
+        lo_state: KernelOut,
+        hi: float,
+        neg_lo: int,
+        rel_tol: float = 1e-6,
+    ) -> tuple[float, int]:
         """Bisect the load factor where the branch's count of negative eigenvalues rises."""
         nit = 0
         state = lo_state
@@ -794,7 +833,9 @@ class StaticProblem:
             ", switched at a bifurcation" if switched else ", continuous from the rest state"
         )
 
-    def _switch_branch(self, lf, trial, stab: Stability, tau):
+    def _switch_branch(
+        self, lf: float, trial: KernelOut, stab: Stability, tau: float
+    ) -> tuple[KernelOut, Stability] | None:
         """Perturb along the critical mode(s) and re-solve; keep a state with fewer unstable
         modes."""
         mode = stab.mode / max(1e-300, np.abs(stab.mode).max())
@@ -814,7 +855,7 @@ class StaticProblem:
 
 
 def solve_equilibrium(
-    chain: Chain, loads: Sequence[Load | Contact] = (), **kwargs
+    chain: Chain, loads: Sequence[Load | Contact] = (), **kwargs: Any
 ) -> EquilibriumResult:
     """One-shot :meth:`StaticProblem.solve`; solver options (rtol, atol, gap_tol, max_iter,
     max_step) go to the problem, the rest (motor_torque, theta0, warm_start, continuation, ...) to
