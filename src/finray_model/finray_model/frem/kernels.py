@@ -527,16 +527,17 @@ def _free_joints(
     Q: np.ndarray,
     fixed: np.ndarray,
 ) -> None:
-    """Mark in ``fixed`` the zero-stiffness joints whose distal part carries no load (row and
-    column of T zero, no generalised force: a free hinge with a torque on it is loaded, not
-    indeterminate).
+    """Mark in ``fixed`` the zero-stiffness joints whose row and column of T are zero.
 
-    Their angle is indeterminate; the model takes the limit k -> 0+ (the rest angle, 0).
+    With no generalised force on it (nothing beyond it) such a joint's angle is indeterminate; the
+    model takes the limit k -> 0+ (the rest angle, 0).  One with a force on it (Q_j != 0, e.g. a
+    force across a hinge that is momentarily straight, or the motor torque on a free hub) is held
+    for this Newton step and still counts in the convergence test (:func:`_newton`).
     """
     n = k.size
     for j in range(n):
         fixed[j] = False
-        if k[j] != 0.0 or Q[j] != 0.0:
+        if k[j] != 0.0:
             continue
         zero = True
         for i in range(n):
@@ -656,7 +657,7 @@ def _newton(
         rmax = 0.0
         for j in range(n):
             ts = max(ts, abs(spring_moment(k, kc, theta, j)), abs(Q[j]))
-            if not fixed[j]:
+            if not fixed[j] or Q[j] != 0.0:  # a held joint with a load is not in equilibrium
                 rmax = max(rmax, abs(R[j]))
         gmax = 0.0
         na = 0
@@ -695,7 +696,9 @@ def _newton(
         big = 0.0
         for j in range(n):
             big = max(big, abs(d[j]))
-        if not np.isfinite(big):
+        if not np.isfinite(big) or big == 0.0:
+            # no step although not converged: only held joints carry a residual (a loaded free
+            # hinge with nothing yet to resist it): singular
             return STATUS_SINGULAR, it
         if big > max_step:
             f = max_step / big
