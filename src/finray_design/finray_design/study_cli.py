@@ -840,24 +840,17 @@ def write_fitted_scenes(
         radius,
     )
     report.mkdir(parents=True, exist_ok=True)
+
+    def panel(title: str, label: str, loads: Any, sts: Sequence[Any], errors: Any) -> Any:
+        forces = [float(np.linalg.norm(s.force)) for s in sts]
+        return (title, label, loads, [s.theta for s in sts], forces, errors)
+
     png = plot_frem_fits(
         [
-            (
-                "load cell (plate)",
-                "motor torque [N m]",
-                [s.torque for s in states],
-                [s.theta for s in states],
-                [float(np.linalg.norm(s.force)) for s in states],
-                plate,
+            panel(
+                "load cell (plate)", "motor torque [N m]", [s.torque for s in states], states, plate
             ),
-            (
-                "tomato (held out)",
-                "push [m]",
-                [s.load for s in tomato],
-                [s.theta for s in tomato],
-                [float(np.linalg.norm(s.force)) for s in tomato],
-                tom,
-            ),
+            panel("tomato (held out)", "push [m]", [s.load for s in tomato], tomato, tom),
         ],
         report / "frem_coupled.png",
     )
@@ -878,6 +871,15 @@ def write_fitted_scenes(
             + [f"{100 * e.angle_total:.1f}", f"{100 * e.force_rms:.1f}"]
             for e in errors
         ]
+
+    def error_json(e: Any) -> dict[str, Any]:
+        return {
+            "model": e.model,
+            "angle_rms": e.angle_rms.tolist(),
+            "angle_total": e.angle_total,
+            "force_rms": e.force_rms,
+            "converged": e.converged.tolist(),
+        }
 
     err_header = ["model", "converged", *[f"{j} %" for j in joints], "all %", "force %"]
     lines = [
@@ -928,26 +930,8 @@ def write_fitted_scenes(
                 "motor_vector": b.tolist(),
                 "diagonal": k_diag.tolist(),
                 "lengths": lengths.tolist(),
-                "plate": [
-                    {
-                        "model": e.model,
-                        "angle_rms": e.angle_rms.tolist(),
-                        "angle_total": e.angle_total,
-                        "force_rms": e.force_rms,
-                        "converged": e.converged.tolist(),
-                    }
-                    for e in plate
-                ],
-                "tomato": [
-                    {
-                        "model": e.model,
-                        "angle_rms": e.angle_rms.tolist(),
-                        "angle_total": e.angle_total,
-                        "force_rms": e.force_rms,
-                        "converged": e.converged.tolist(),
-                    }
-                    for e in tom
-                ],
+                "plate": [error_json(e) for e in plate],
+                "tomato": [error_json(e) for e in tom],
             },
             indent=1,
         )
