@@ -50,8 +50,7 @@ def problems() -> list[tuple[str, StaticProblem]]:
     base = load_scene(SCENE_DIR / "load_cell_test.yaml")
     dense = Chain(
         base.chain.lengths,
-        None,
-        base.chain.damping,
+        damping=base.chain.damping,
         stiffness_matrix=np.diag(base.chain.stiffness),
     )
     out.append(
