@@ -839,6 +839,8 @@ def write_fitted_scenes(
         tomato,
         radius,
     )
+    every = np.logical_and.reduce([e.converged for e in tom])
+    tom_common = [cd.model_error(e.model, e.theta, e.force, every, tomato) for e in tom]
     report.mkdir(parents=True, exist_ok=True)
 
     def panel(title: str, label: str, loads: Any, sts: Sequence[Any], errors: Any) -> Any:
@@ -850,7 +852,7 @@ def write_fitted_scenes(
             panel(
                 "load cell (plate)", "motor torque [N m]", [s.torque for s in states], states, plate
             ),
-            panel("tomato (held out)", "push [m]", [s.load for s in tomato], tomato, tom),
+            panel("tomato (held out)", "push [mm]", [1e3 * s.load for s in tomato], tomato, tom),
         ],
         report / "frem_coupled.png",
     )
@@ -906,6 +908,10 @@ def write_fitted_scenes(
         "",
         markdown_table(err_header, error_rows(tom)),
         "",
+        "Over the tomato states where every FREM converged (the same states for all):",
+        "",
+        markdown_table(err_header, error_rows(tom_common)),
+        "",
         f"Condensation: {cond.angles.shape[1]} load cases of {0.02:g} N normal to the front "
         f"face at the link middles; unsymmetric part of the exact K "
         f"{100 * cond.asymmetry:.1f} %; joint-angle misfit of the symmetric K "
@@ -932,6 +938,7 @@ def write_fitted_scenes(
                 "lengths": lengths.tolist(),
                 "plate": [error_json(e) for e in plate],
                 "tomato": [error_json(e) for e in tom],
+                "tomato_common": [error_json(e) for e in tom_common],
             },
             indent=1,
         )
