@@ -2,10 +2,10 @@
 stiffness obtained by linear condensation (issue 12, item 4).
 
 - :func:`plate_states`: the fast beam model pressed on the load cell's flat, frictionless plate
-  (normal (0, -1), fixed in the world, touching only the front-face point at ``contact_x``) by
-  turning its base (angle control); per base angle delta the motor torque tau = the moment of the
-  contact force about the motor axis, the contact force (world) and the chain's markers (the
-  mid-line between the wall centre lines at the FREM joint stations, fit_frem.chain_stations).
+  (:mod:`.load_path`) by turning its base (angle control); per base angle delta the motor torque
+  tau = the moment of the contact force about the motor axis, the contact force (world) and the
+  chain's markers (the mid-line between the wall centre lines at the FREM joint stations,
+  fit_frem.chain_stations).
 - :func:`tomato_states`: the clamped finger and the 60 mm tomato (CircleScene) pushed in.
 - :func:`condense_stiffness`: N small independent load cases on the clamped structure (a force
   normal to the front face at the middle of each chain link) give the mid-line joint angles
@@ -26,11 +26,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .beam import BeamControls, BeamProblem, RigidPlane, problem_from_design, solve_problem
+from .beam import BeamControls, BeamProblem, problem_from_design, solve_problem
 from .beam_mesh import MeshControls, mesh_frame
 from .errors import DesignError
 from .fit_frem import PAPER_LINKS, chain_stations, midline, relative_angles
 from .geometry import Design
+from .load_path import PlateContact, solve_plate_path
 from .material import Material
 from .scene import CircleScene
 
@@ -84,36 +85,6 @@ def _controls(element_size: float | None) -> BeamControls:
     )
 
 
-def plate_problem(
-    design: Design,
-    material: Material,
-    base_angle: float,
-    *,
-    contact_x: float = PLATE_X,
-    element_size: float | None = None,
-) -> BeamProblem:
-    """The load cell as a plate: a frictionless plane fixed in the world, normal (0, -1) into the
-    finger, touching only the front-face node whose outer point is at ``contact_x``; the base is
-    turned to ``base_angle`` (angle control, ISSUE12.md decision 1)."""
-    ctl = _controls(element_size)
-    mesh = mesh_frame(design, material, ctl.mesh, front_outer_x=(contact_x,))
-    point = design.front_surface_point(contact_x)
-    normals = mesh.front_normals()
-    outer = mesh.nodes[mesh.front_chain] + 0.5 * design.front_wall * normals
-    node = int(mesh.front_chain[int(np.argmin(np.abs(outer[:, 0] - contact_x)))])
-    # a plane with normal (0, -1) through the outer point, seen from the node's centre line
-    plate = RigidPlane(
-        (float(point[0]), float(point[1])), (0.0, -1.0), (node,), offset=0.5 * design.front_wall
-    )
-    return BeamProblem(
-        mesh,
-        planes=(plate,),
-        base_angle=base_angle,
-        load_name="base angle [rad]",
-        load_scale=base_angle,
-    )
-
-
 def _markers(front: FloatArray, back: FloatArray, links: FloatArray) -> FloatArray:
     return midline(front, back, chain_stations(links))
 
@@ -127,30 +98,27 @@ def plate_states(
     links: FloatArray = PAPER_LINKS,
     element_size: float | None = None,
 ) -> list[StructureState]:
-    """The structure on the plate at each base angle (independent solves from rest: the contact
-    is frictionless and the material elastic, so the path does not matter).
+    """The structure on the load cell's plate (:func:`.load_path.solve_plate_path`, ISSUE12.md
+    decision 1) at the base angles (positive, increasing; one continuation).
 
     Raises:
-        DesignError: a solve that does not converge.
+        DesignError: a load step that does not converge.
     """
-    out = []
+    path = solve_plate_path(
+        design, material, PlateContact(contact_x), np.asarray(base_angles), _controls(element_size)
+    )
     point = np.asarray(design.front_surface_point(contact_x), dtype=np.float64)
-    for delta in base_angles:
-        problem = plate_problem(
-            design, material, float(delta), contact_x=contact_x, element_size=element_size
-        )
-        res = solve_problem(problem, _controls(element_size))
-        if not res.converged or res.metrics is None:
-            raise DesignError(f"plate scene: base angle {delta} rad: {res.message}")
-        assert res.front_wall is not None and res.back_wall is not None
+    out = []
+    for delta, res in zip(path.deltas, path.results, strict=True):
+        if res.metrics is None or res.front_wall is None or res.back_wall is None:
+            raise DesignError(f"plate scene: base angle {delta} rad: no state")
         markers = _markers(res.front_wall, res.back_wall, links)
-        force = np.array(res.metrics.contact_force, dtype=np.float64)
         out.append(
             StructureState(
                 float(delta),
                 float(delta),
                 -float(res.base_moment),
-                force,
+                np.array(res.metrics.contact_force, dtype=np.float64),
                 markers,
                 relative_angles(markers),
                 point,

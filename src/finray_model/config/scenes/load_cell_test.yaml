@@ -14,14 +14,6 @@ motor_torque: 0.4944
 contacts:
   - {type: plane, link: 5, offset: 0.005, point: [0.048, 0.0], normal: [0.0, -1.0]}
 solver: {rtol: 1.0e-10, atol: 1.0e-12, gap_tol: 1.0e-12, max_iter: 100}
-# The finger this FREM models (finray_design; read by finray_sim) and the FREM parameters fitted
-# from it by `finray-design fit-frem` (docs/frem_coupled.md; the coupled-K variant:
-# load_cell_test_fitted_coupled.yaml, quasi-static only).
-structure:
-  design: paper_optimum
-  material: {youngs_modulus: 5.48e+7}   # [Pa], the fast model's calibrated E
-  contact: {type: plate, x: 0.048}
-fitted: load_cell_test_fitted.yaml
 # What the live model node must serve (finray_model.live): the paper's test is slow (quasi-static,
 # "low-speed experimental tests"): the torque ramps over several seconds and holds.  1 mm at the
 # tip is ~5 % of its 21.8 mm deflection at 0.4944 N m, the FREM's own deviation from the
@@ -32,3 +24,14 @@ experiment:
   sample_rate: 1000                     # DAQ rate [Hz]
   bandwidth: 0.05                       # [Hz]: input time scale 3.2 s (ramps of several seconds)
   contact_stiffness: 1.0e5              # load cell and its mount [N/m] (dynamic models only)
+# The finger this FREM models (finray_design; finray_sim's structural plant solves it): the
+# paper's optimum in TPU at the fast model's calibrated modulus (docs/design_study.md), pressed on
+# the load cell's flat face at the same point (a frictionless plate fixed in the world).
+structure:
+  design: paper_optimum
+  material: {youngs_modulus: 54.8e+6}   # (YAML 1.1 floats need the exponent sign)
+  contact: {type: plate, x: 0.048}
+# The FREM parameters fitted from that structure by `finray-design fit-frem` (docs/frem_coupled.md;
+# diagonal k: every fidelity takes it; the coupled-K variant, quasi-static only:
+# load_cell_test_fitted_coupled.yaml).
+fitted: load_cell_test_fitted.yaml

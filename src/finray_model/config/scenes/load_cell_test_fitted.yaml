@@ -15,13 +15,6 @@ solver:
   atol: 1.0e-12
   gap_tol: 1.0e-12
   max_iter: 100
-structure:
-  design: paper_optimum
-  material:
-    youngs_modulus: 54800000.0
-  contact:
-    type: plate
-    x: 0.048
 experiment:
   inputs:
   - motor_torque
@@ -32,6 +25,13 @@ experiment:
   sample_rate: 1000
   bandwidth: 0.05
   contact_stiffness: 1.0e5
+structure:
+  design: paper_optimum
+  material:
+    youngs_modulus: 54800000.0
+  contact:
+    type: plate
+    x: 0.048
 chain:
   lengths:
   - 0.0124902
@@ -44,8 +44,8 @@ chain:
   - 0.0278627
   stiffness:
   - 0.0
-  - 0.725129
-  - 3.9133
+  - 0.725089
+  - 3.91203
   - 99.9997
   - 100.0
   - 2.11126

@@ -12,16 +12,16 @@ description: Tables IV/VI load-cell test, contact on link 5, torque 0.4944 N m; 
   fitted from the structure (coupled K by linear condensation, free hub)
 motor_torque: 0.4944
 solver: {rtol: 1.0e-10, atol: 1.0e-12, gap_tol: 1.0e-12, max_iter: 100}
-structure:
-  design: paper_optimum
-  material: {youngs_modulus: 54800000.0}
-  contact: {type: plate, x: 0.048}
 experiment:
   inputs: [motor_torque, load_cell, tracked_angles]
   accuracy: {tip_position: 0.001}
   sample_rate: 1000
   bandwidth: 0.05
   contact_stiffness: 1.0e5
+structure:
+  design: paper_optimum
+  material: {youngs_modulus: 54800000.0}
+  contact: {type: plate, x: 0.048}
 chain:
   lengths: [0.0124902, 0.00960784, 0.00960784, 0.00960784, 0.00960784, 0.00960784,
     0.00960784, 0.0278627]

@@ -30,10 +30,6 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
     solver: {rtol: 1e-10, atol: 1e-12, gap_tol: 1e-12, max_iter: 100, max_step: 0.5,
              continuation: auto, branch: follow}
     reference: {...}                 # optional continuum reference (frem.elastica) for this scene
-    structure: {...}                 # optional: the finger this FREM models (finray_design;
-                                     #   kept as an opaque mapping, read by finray_sim)
-    fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
-                                     #   (a scene file in the same directory; Scene.fitted_path)
     experiment:                      # optional: what the live model node must serve
                                      #   (finray_model.live)
       inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all)
@@ -45,6 +41,13 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
       contact_stiffness: 1.0e5       # [N/m] penalty stiffness of the contacts in the dynamic models
       layouts: [paper, hencky]       # chain.rod without num_elements: layouts the builder may use
       max_elements: 64               # chain.rod without num_elements: largest N the builder may use
+    structure:                       # optional: the finger this FREM models (finray_design; read
+      design: paper_optimum          #   by finray_sim's structural plant, opaque here: a mapping)
+      material: {youngs_modulus: 54.8e6}
+      contact: {type: plate, x: 0.048}
+    fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
+                                     #   (a file name, relative to the scene's directory;
+                                     #   written by `finray-design fit-frem`)
 
 A ``chain.rod`` chain knows its layout (``Scene.layout``) and how much of the motor torque reaches
 joint 1 (``Scene.motor_gain``: the paper layout lumps a compliant base in series with the first
@@ -184,13 +187,12 @@ class Scene:
     structure: Mapping[str, Any] | None = None
     fitted: str | None = None
 
-    @property
     def fitted_path(self) -> Path | None:
-        """The ``fitted:`` scene file (relative to this scene's directory), or None."""
+        """The file ``fitted`` names (relative to the scene's directory), or None."""
         if self.fitted is None:
             return None
         path = Path(self.fitted)
-        if not path.is_absolute() and self.source is not None:
+        if self.source is not None and not path.is_absolute():
             path = self.source.parent / path
         return path
 
@@ -420,6 +422,17 @@ def scene_from_mapping(
         if "experiment" in data
         else None
     )
+    structure = data.get("structure")
+    if structure is not None and (
+        not isinstance(structure, Mapping) or not all(isinstance(k, str) for k in structure)
+    ):
+        raise SceneError(
+            f"{where}: structure must be a mapping (design, material, contact), got "
+            f"{type(structure).__name__}"
+        )
+    fitted = data.get("fitted")
+    if fitted is not None and (not isinstance(fitted, str) or not fitted.strip()):
+        raise SceneError(f"{where}: fitted must be a file name, got {fitted!r}")
     loads, contacts = [], []
     try:
         for i, d in enumerate(data.get("loads") or []):
@@ -460,29 +473,11 @@ def scene_from_mapping(
         gain,
         experiment,
         data,
-        _structure(data.get("structure"), where),
-        _fitted(data.get("fitted"), where),
+        dict(structure) if structure is not None else None,
+        fitted,
     )
     scene.problem()  # validate every option and load against the chain now
     return scene
-
-
-def _structure(spec: Any, where: str) -> Mapping[str, Any] | None:
-    """The ``structure:`` section, kept opaque (finray_model never reads finray_design)."""
-    if spec is None:
-        return None
-    if not isinstance(spec, Mapping):
-        raise SceneError(f"{where}: structure must be a mapping, got {type(spec).__name__}")
-    return dict(spec)
-
-
-def _fitted(spec: Any, where: str) -> str | None:
-    """The ``fitted:`` file name."""
-    if spec is None:
-        return None
-    if not isinstance(spec, str) or not spec.strip():
-        raise SceneError(f"{where}: fitted must be a scene file name, got {spec!r}")
-    return spec
 
 
 def _read_yaml(path: Path) -> Any:
