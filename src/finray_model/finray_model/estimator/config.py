@@ -89,6 +89,10 @@ class DynamicsConfig:
             path before, kept for comparison).
         rate_atol: absolute tolerance on the full model's rates [rad/s] (compiled path; None:
             10^3 atol, an angle error over a millisecond).
+        compiled_readout: with ``compiled``, step AND read the estimate out (angles, fingertip,
+            contact force, residual) in one compiled call per sample, no intermediate Python
+            objects (:meth:`~.dynamic.DynamicModel.step_row`); False: the compiled step with the
+            Python read-out (the path before, kept for comparison).
     """
 
     penalty_stiffness: float = 1e5
@@ -98,6 +102,7 @@ class DynamicsConfig:
     fixed_step: bool = False
     compiled: bool = True
     rate_atol: float | None = None
+    compiled_readout: bool = True
 
     def __post_init__(self) -> None:
         _positive(

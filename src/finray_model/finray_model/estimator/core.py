@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from finray_model.frem import jit_dynamics as _jd
 from finray_model.frem.chain import Chain
 from finray_model.frem.loads import Contact, Load, MotorTorque
 from finray_model.frem.statics import STATUS_MESSAGES, EquilibriumResult, StaticProblem
@@ -93,6 +94,10 @@ class Estimator:
         self._warm_tau = math.nan
         self._fused_frame_ns: int | None = None
         self._n = chain.n
+        #: 0-based contact carrying the last estimate's force (-1: none), for the batch passes
+        self._contact_index = -1
+        # a dynamic estimate's contact-force sigma (no torque sensitivity: NaN with contacts)
+        self._row_sigma = math.nan if self.contacts else 0.0
         packed = kernels.packed_tables(self.problem) if self.fidelity == "quasi_static" else None
         # the compiled single-sample path (see _CompiledScene)
         self._one: _CompiledScene | None = (
@@ -314,6 +319,20 @@ class Estimator:
                 return est
 
         if self._dynamic is not None:
+            row = self._dynamic.step_row(sample, tau) if usable is None else None
+            if row is not None:  # the 1 kHz path of the dynamic models: one compiled call
+                if int(row[self._n + _jd.ROW_STATUS]) == _jd.OK:
+                    est = self._row_estimate(sample, row, t0)
+                else:
+                    est = self._estimate(
+                        sample, self._dynamic.failed_state(row), "sensorless", self.fidelity, t0
+                    )
+                if problems:
+                    est.valid = False
+                    est.message = "; ".join(
+                        ([est.message] if est.message != "converged" else []) + problems
+                    )
+                return est
             state = self._dynamic.step(sample, tau)
             if self._dynamic.restarted is not None and self._dynamic.restarted.success:
                 self._last = self._dynamic.restarted  # a (re)start's equilibrium: the warm start
@@ -688,6 +707,7 @@ class Estimator:
         theta = st.theta
         c = st.primary
         sigma: float
+        self._contact_index = c if c is not None and st.magnitudes[c] > 0 else -1
         if c is not None and st.magnitudes[c] > 0:
             in_contact = True
             force = st.forces[c]
@@ -729,6 +749,42 @@ class Estimator:
             tracker_residual_rms=tr_rms,
             frame_id=self.config.frame_id,
             message=st.message,
+        )
+
+    def _row_estimate(self, sample: Sample, row: np.ndarray, t0: float) -> Estimate:
+        """The Estimate of a compiled read-out row (:meth:`.dynamic.DynamicModel.step_row`): the
+        fields of :meth:`_estimate`, the arrays views of the row."""
+        n = self._n
+        (_, _, fx, fy, mag, link, offset, _, _, residual, _, nsteps, c) = row[n:].tolist()
+        self._contact_index = int(c) if mag > 0 else -1
+        lc = float(sample.load_cell_force)
+        tracked = sample.tracked
+        return Estimate(
+            int(sample.stamp_ns),
+            int(sample.seq),
+            self.scene_name,
+            self.fidelity,
+            "sensorless",
+            n,
+            self.layout,
+            row[:n],
+            float(sample.motor_torque),
+            row[n + _jd.ROW_FORCE_X : n + _jd.ROW_FORCE_Y + 1],
+            self._row_sigma,
+            int(link),
+            offset,
+            row[n + _jd.ROW_POINT_X : n + _jd.ROW_POINT_Y + 1],
+            row[n + _jd.ROW_TIP_X : n + _jd.ROW_TIP_Y + 1],
+            mag > 0,
+            True,
+            True,
+            residual,
+            int(nsteps),
+            time.perf_counter() - t0,
+            math.hypot(fx, fy) - lc if math.isfinite(lc) else math.nan,
+            math.nan if tracked is None else tracker_rms(row[:n], tracked, n),
+            self.config.frame_id,
+            "converged",
         )
 
     def _failed(self, sample: Sample, t0: float, why: str) -> Estimate:

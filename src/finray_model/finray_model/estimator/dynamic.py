@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from finray_model.frem import jit_dynamics as _jd
 from finray_model.frem.chain import Chain
 from finray_model.frem.dynamics import FingerDynamics
 from finray_model.frem.integrate import trbdf2
@@ -112,14 +113,80 @@ class DynamicModel:
                     "while the contact is open); use quasi_static or full_dynamics"
                 )
         self.stepper: Stepper | None = None
+        self._run: FirstOrderStepper | FullDynamicsStepper | None = None
         if self.compiled:
             options = {"rtol": self.rtol, "atol": self.atol}
             if fidelity == "full_dynamics" and config.rate_atol is not None:
                 options["rate_atol"] = float(config.rate_atol)
             scene = FingerDynamics(chain, loads=[*applied, *pen])
             self.stepper = make_stepper(scene, fidelity, **options)
+            if config.compiled_readout:
+                assert isinstance(self.stepper, (FirstOrderStepper, FullDynamicsStepper))
+                self._run = self.stepper
+        self._dts = np.zeros(1)
+        self._taus = np.zeros(1)
+        #: width of a read-out row (:meth:`step_row`, :meth:`run_rows`)
+        self.row_width = chain.n + _jd.ROW_EXTRA
         self._step_state: StepState | None = None
         self.reset()
+
+    @property
+    def compiled_readout(self) -> bool:
+        """Steps and read-outs run as one compiled call per sample (:meth:`step_row`)."""
+        return self._run is not None
+
+    def continues(self, stamp_ns: int) -> bool:
+        """A sample at ``stamp_ns`` continues the state (no (re)start)."""
+        if self.t_ns is None:
+            return False
+        dt_ns = int(stamp_ns) - self.t_ns
+        return 0 < dt_ns <= self.max_gap_ns
+
+    def step_row(self, sample: Sample, tau: float) -> np.ndarray | None:
+        """The compiled per-sample path: step to ``sample`` and read it out in one compiled call.
+
+        Returns the read-out row (N + ``jit_dynamics.ROW_EXTRA``: angles, then the ``ROW_*``
+        columns), or None when this sample needs :meth:`step` (a (re)start, no compiled
+        read-out).  A failed step resets the state; its row has the status (``ROW_STATUS`` not
+        ``jit_dynamics.OK``), :meth:`failed_state` its SolveState.
+        """
+        if self._run is None or not self.continues(sample.stamp_ns):
+            return None
+        assert self.t_ns is not None  # continues() checked it
+        self.restarted = None
+        self._dts[0] = (int(sample.stamp_ns) - self.t_ns) * 1e-9
+        self._taus[0] = tau
+        row = np.empty(self.row_width)
+        if self._run.run(self._dts, self._taus, row.reshape(1, -1)):
+            self.t_ns, self.tau = int(sample.stamp_ns), tau
+        else:
+            self.reset()
+        return row
+
+    def run_rows(self, stamp_ns: np.ndarray, taus: np.ndarray, rows: np.ndarray) -> int:
+        """:meth:`step_row` over consecutive samples in one compiled call (the replay's batch pass).
+
+        ``stamp_ns`` (S,) must continue the state sample after sample (the caller checked the
+        gaps), ``taus`` (S,) finite; ``rows`` (S, row_width) receives the read-outs.  Stops at the
+        first failed interval, which resets the state; returns the number of samples done.
+        """
+        assert self._run is not None and self.t_ns is not None  # the caller checked
+        t = np.asarray(stamp_ns, dtype=np.int64)
+        dts = np.diff(t, prepend=np.int64(self.t_ns)) * 1e-9
+        done = self._run.run(dts, np.ascontiguousarray(taus, dtype=float), rows)
+        if done:
+            self.t_ns, self.tau = int(t[done - 1]), float(taus[done - 1])
+        if done < t.size:
+            self.reset()
+        return done
+
+    def failed_state(self, row: np.ndarray) -> SolveState:
+        """The SolveState of a failed :meth:`step_row` (the state has been reset)."""
+        n = self.chain.n
+        status = int(row[n + _jd.ROW_STATUS])
+        return self._state(
+            False, f"integration failed: {_jd.MESSAGES[status]}", int(row[n + _jd.ROW_NSTEPS])
+        )
 
     def reset(self) -> None:
         self.theta: np.ndarray | None = None
@@ -137,6 +204,8 @@ class DynamicModel:
             self.t_ns, self.tau = int(sample.stamp_ns), tau
             if self.stepper is not None:  # at rest in the equilibrium; times local to a sample
                 self._step_state = self.stepper.start(0.0, tau, res.theta)
+                if self._run is not None:
+                    self._run.load(self._step_state)
         else:
             self.reset()
         self.restarted = res
@@ -156,6 +225,20 @@ class DynamicModel:
         self.restarted = None
         if dt_ns is None or dt_ns <= 0 or dt_ns > self.max_gap_ns:
             ok, msg, nit = self._restart(sample, tau)
+        elif self._run is not None:  # the compiled read-out's state (the fused mode comes here)
+            row = self.step_row(sample, tau)
+            assert row is not None  # the sample continues the state (checked above)
+            n = self.chain.n
+            ok = int(row[n + _jd.ROW_STATUS]) == _jd.OK
+            nit = int(row[n + _jd.ROW_NSTEPS])
+            msg = (
+                "converged"
+                if ok
+                else f"integration failed: {_jd.MESSAGES[int(row[n + _jd.ROW_STATUS])]}"
+            )
+            if ok:
+                self._step_state = self._run.current(0.0)
+                self.theta, self.dtheta = self._step_state.theta, self._step_state.dtheta
         elif self.stepper is not None and self._step_state is not None:
             # the scene's loads are constant: each interval runs over [0, h] (no absolute time)
             prev = self._step_state

@@ -53,7 +53,10 @@ __all__ = [
     "integrate_full",
     "newton_tol",
     "pack_flat",
+    "pack_readout",
+    "read_row",
     "readout",
+    "run_samples",
     "step_flat",
     "warmup",
 ]
@@ -853,13 +856,11 @@ def _unpack(fp, ip):
 
 
 @compiled
-def step_flat(model, fp, ip, y, bdiag, t, dt, tau0, tau1, rtol, atol, newton_tol, h0, faccon, out):
-    """One sample interval [t, t + dt], the motor torque linear from tau0 to tau1.
-
-    ``out`` (y.size + 5) receives the end state, then the step to try next, the Newton rate, the
-    status (:data:`OK` ...), the accepted steps and the right-hand-side evaluations.
-    """
-    scene, body, damping, keep = _unpack(fp, ip)
+def _interval(model, scene, body, damping, keep, y, bdiag, t, dt, tau0, tau1, ctl, atol, out):
+    """Integrate [t, t + dt] from ``y``, the motor linear from tau0 to tau1 (its two knots
+    rewritten); ``ctl`` = [rtol, Newton tolerance, step to try, Newton rate], the last two
+    updated.  The end state goes to ``out[:y.size]`` (``y`` itself on failure); returns
+    (status, accepted steps, evaluations)."""
     kt = scene[12]
     ku = scene[13]
     k0 = scene[10][scene[3]]
@@ -877,41 +878,64 @@ def step_flat(model, fp, ip, y, bdiag, t, dt, tau0, tau1, rtol, atol, newton_tol
         bdiag,
         bounds,
         te,
-        rtol,
+        ctl[0],
         atol,
         10_000,
         6,
-        newton_tol,
-        h0,
-        faccon,
+        ctl[1],
+        ctl[2],
+        ctl[3],
         scene,
         body,
         damping,
         keep,
     )
-    n = y.size
     ok = status == OK and nout == 1
-    for j in range(n):
+    for j in range(y.size):
         out[j] = out_y[0, j] if ok else y[j]
-    out[n + OUT_NEXT] = nxt
-    out[n + OUT_FACCON] = fc
-    out[n + OUT_STATUS] = status if nout == 1 or status != OK else NOT_FINITE
-    out[n + OUT_NSTEPS] = stats[3]
-    out[n + OUT_NFEV] = stats[0]
+    ctl[2] = nxt
+    ctl[3] = fc
+    return (status if nout == 1 or status != OK else NOT_FINITE), stats[3], stats[0]
 
 
 @compiled
-def readout(fp, ip, theta):
-    """What an estimate reads at ``theta`` on a flat scene: the penalty contact forces
-    lambda_c = k_c max(0, -g_c) [N], each contact's [gap, link, offset, px, py, nx, ny] and
-    max |F| over the scene's joints (F = tau_m e_1 + Q - K theta at the motor knots' end value)."""
-    scene, _, _, _ = _unpack(fp, ip)
+def step_flat(model, fp, ip, y, bdiag, t, dt, tau0, tau1, rtol, atol, newton_tol, h0, faccon, out):
+    """One sample interval [t, t + dt], the motor torque linear from tau0 to tau1.
+
+    ``out`` (y.size + 5) receives the end state, then the step to try next, the Newton rate, the
+    status (:data:`OK` ...), the accepted steps and the right-hand-side evaluations.
+    """
+    scene, body, damping, keep = _unpack(fp, ip)
+    ctl = np.empty(4)
+    ctl[0] = rtol
+    ctl[1] = newton_tol
+    ctl[2] = h0
+    ctl[3] = faccon
+    status, nsteps, nfev = _interval(
+        model, scene, body, damping, keep, y, bdiag, t, dt, tau0, tau1, ctl, atol, out
+    )
+    n = y.size
+    out[n + OUT_NEXT] = ctl[2]
+    out[n + OUT_FACCON] = ctl[3]
+    out[n + OUT_STATUS] = status
+    out[n + OUT_NSTEPS] = nsteps
+    out[n + OUT_NFEV] = nfev
+
+
+@compiled
+def _contacts(scene, th, tau, forces, info):
+    """max |F| over the scene's joints (F = tau e_1 + Q - K theta, the motor at ``tau``) and the
+    penalty contacts' forces lambda_c = k_c max(0, -g_c) [N] and [gap, link, offset, px, py,
+    nx, ny] into ``forces`` (nc,), ``info`` (nc, INFO_COLS).  The motor's knots are set to
+    ``tau`` (the next interval rewrites them)."""
     lengths, b0 = scene[0], scene[1]
     crows, kpen = scene[7], scene[9]
-    kt = scene[12]
+    kt, ku = scene[12], scene[13]
+    k0 = scene[10][scene[3]]
+    ku[k0] = tau
+    ku[k0 + 1] = tau
     n = lengths.size
-    th = theta[:n].copy()
-    f, _ = applied_force(kt[scene[10][scene[3]] + 1], th, False, *scene)
+    f, _ = applied_force(kt[k0 + 1], th, False, *scene)
     fmax = 0.0
     for j in range(n):
         fmax = max(fmax, abs(f[j]))
@@ -920,18 +944,188 @@ def readout(fp, ip, theta):
     sn = np.empty(n)
     o = np.empty((n + 1, 2))
     _k.kinematics(lengths, b0, th, phi, cs, sn, o)
-    nc = crows.shape[0]
-    forces = np.zeros(nc)
-    info = np.zeros((nc, _k.INFO_COLS))
     grad = np.empty(n)
     q = np.zeros(n)
     dq = np.zeros((0, 0))
-    for c in range(nc):
+    for c in range(crows.shape[0]):
         gap = _k.contact_eval(
             int(crows[c, 0]), crows[c], lengths, phi, cs, sn, o, 0.0, grad, q, dq, n < 0, info[c]
         )
         forces[c] = kpen[c] * max(0.0, -gap)
+    return fmax
+
+
+@compiled
+def readout(fp, ip, theta, tau):
+    """What an estimate reads at ``theta`` on a flat scene, the motor torque ``tau``: the penalty
+    contact forces lambda_c = k_c max(0, -g_c) [N], each contact's [gap, link, offset, px, py,
+    nx, ny] and max |F| over the scene's joints (F = tau e_1 + Q - K theta)."""
+    scene, _, _, _ = _unpack(fp, ip)
+    nc = scene[7].shape[0]
+    forces = np.zeros(nc)
+    info = np.zeros((nc, _k.INFO_COLS))
+    fmax = _contacts(scene, theta[: scene[0].size].copy(), tau, forces, info)
     return forces, info, fmax
+
+
+# ====================================================================== per-sample read-out
+#: columns of a read-out row (:func:`run_samples`) after the N joint angles
+(
+    ROW_TIP_X,
+    ROW_TIP_Y,
+    ROW_FORCE_X,
+    ROW_FORCE_Y,
+    ROW_MAGNITUDE,
+    ROW_LINK,
+    ROW_OFFSET,
+    ROW_POINT_X,
+    ROW_POINT_Y,
+    ROW_RESIDUAL,
+    ROW_STATUS,
+    ROW_NSTEPS,
+    ROW_CONTACT,
+) = range(13)
+ROW_EXTRA = 13
+
+
+def pack_readout(
+    lengths: np.ndarray,
+    base_offset: float,
+    integrated: int,
+    distal_stiffness: np.ndarray,
+    distal_rate: np.ndarray,
+    distal_zero: np.ndarray,
+) -> np.ndarray:
+    """The read-out parameters of :func:`run_samples`: the whole chain's geometry (the fingertip)
+    and the closed form of the joints the model does not integrate (first-order: the unloaded
+    distal ones, theta_j e^{-rate_j t}, 0 where ``distal_zero``; their stiffness for the
+    residual).  Layout [N, integrated joints, base offset, lengths, k, rate, zero]."""
+    n = int(lengths.size)
+    nd = n - int(integrated)
+    parts = [
+        np.array([n, integrated, base_offset], dtype=float),
+        np.asarray(lengths, dtype=float),
+        np.asarray(distal_stiffness, dtype=float).reshape(nd),
+        np.asarray(distal_rate, dtype=float).reshape(nd),
+        np.asarray(distal_zero, dtype=float).reshape(nd),
+    ]
+    return np.ascontiguousarray(np.concatenate(parts))
+
+
+@compiled
+def _read_row(scene, rp, theta, tau, row):
+    """Fill one read-out row at ``theta`` (the whole chain), the motor at ``tau``: the angles,
+    the fingertip (eq. 3), the contact carrying the largest force (its force lambda n, link,
+    offset, point; none: zero force, link 0, point NaN), the residual max |F| over the whole
+    chain (the integrated joints' F and the distal joints' k theta)."""
+    n = int(rp[0])
+    ns = int(rp[1])
+    lengths = rp[3 : 3 + n]
+    kd = rp[3 + n : 3 + 2 * n - ns]
+    x = rp[2]
+    y = 0.0
+    phi = 0.0
+    for j in range(n):
+        row[j] = theta[j]
+        phi += theta[j]
+        x += lengths[j] * math.cos(phi)
+        y += lengths[j] * math.sin(phi)
+    row[n + ROW_TIP_X] = x
+    row[n + ROW_TIP_Y] = y
+    nc = scene[7].shape[0]
+    forces = np.empty(nc)
+    info = np.empty((nc, _k.INFO_COLS))
+    fmax = _contacts(scene, theta[:ns].copy(), tau, forces, info)
+    for j in range(n - ns):
+        fmax = max(fmax, abs(kd[j] * theta[ns + j]))
+    best = -1
+    for c in range(nc):  # the first of the largest, as numpy's argmax
+        if best < 0 or forces[c] > forces[best]:
+            best = c
+    if best >= 0 and forces[best] > 0.0:
+        lam = forces[best]
+        row[n + ROW_FORCE_X] = lam * info[best, 5]
+        row[n + ROW_FORCE_Y] = lam * info[best, 6]
+        row[n + ROW_MAGNITUDE] = lam
+        row[n + ROW_LINK] = info[best, 1] + 1.0
+        row[n + ROW_OFFSET] = info[best, 2]
+        row[n + ROW_POINT_X] = info[best, 3]
+        row[n + ROW_POINT_Y] = info[best, 4]
+    else:
+        row[n + ROW_FORCE_X] = 0.0
+        row[n + ROW_FORCE_Y] = 0.0
+        row[n + ROW_MAGNITUDE] = 0.0
+        row[n + ROW_LINK] = 0.0
+        row[n + ROW_OFFSET] = 0.0
+        row[n + ROW_POINT_X] = np.nan
+        row[n + ROW_POINT_Y] = np.nan
+    row[n + ROW_CONTACT] = best
+    row[n + ROW_RESIDUAL] = fmax
+
+
+@compiled
+def read_row(fp, ip, rp, theta, tau, row):
+    """:func:`_read_row` on a flat scene (a state the caller set, e.g. a restart)."""
+    scene, _, _, _ = _unpack(fp, ip)
+    _read_row(scene, rp, theta, tau, row)
+    row[int(rp[0]) + ROW_STATUS] = OK
+    row[int(rp[0]) + ROW_NSTEPS] = 0
+
+
+@compiled
+def decay(theta, first, rate, zero, dt):
+    """Unloaded distal joints of the inertia-free model over dt: theta_j e^{-k_j dt / c_j}
+    (c_j > 0), 0 (c_j = 0 < k_j: no damping, relaxed at once), held (k_j = c_j = 0)."""
+    for j in range(first, theta.size):
+        if zero[j - first] != 0:
+            theta[j] = 0.0
+        else:
+            theta[j] *= math.exp(-rate[j - first] * dt)
+
+
+@compiled
+def run_samples(model, fp, ip, rp, y, theta, bdiag, atol, ctl, dts, taus, rows):
+    """Step sample after sample and read each one out: one compiled call per sample (S = 1, the
+    live node) or per run of samples (the replay's batch pass).
+
+    State: ``y`` (the integrated system: first-order theta_1..ns, full model [theta, theta']),
+    ``theta`` (the whole chain's angles), ``ctl`` = [rtol, Newton tolerance, step to try, Newton
+    rate, motor torque]; all updated in place.  Interval i lasts ``dts[i]`` seconds and ends at
+    the torque ``taus[i]``; ``rows[i]`` (N + ROW_EXTRA) receives its read-out (:func:`_read_row`,
+    then status and integrator steps).  Stops at the first failed interval (its row has the
+    status, the state is that before it); returns the number of intervals done.
+    """
+    scene, body, damping, keep = _unpack(fp, ip)
+    n = int(rp[0])
+    ns = int(rp[1])
+    nd = n - ns
+    rate = rp[3 + 2 * n - ns : 3 + 2 * n - ns + nd]
+    zero = rp[3 + 2 * n - ns + nd : 3 + 2 * n - ns + 2 * nd]
+    ny = y.size
+    ynew = np.empty(ny)
+    for i in range(dts.size):
+        dt = dts[i]
+        tau = taus[i]
+        row = rows[i]
+        if not (dt > 0.0 and math.isfinite(dt) and math.isfinite(tau)):
+            row[n + ROW_STATUS] = NOT_FINITE
+            row[n + ROW_NSTEPS] = 0
+            return i
+        status, nsteps, _ = _interval(
+            model, scene, body, damping, keep, y, bdiag, 0.0, dt, ctl[4], tau, ctl, atol, ynew
+        )
+        row[n + ROW_STATUS] = status
+        row[n + ROW_NSTEPS] = nsteps
+        if status != OK:
+            return i
+        for j in range(ny):
+            y[j] = ynew[j]
+        for j in range(min(n, ny)):
+            theta[j] = ynew[j]
+        decay(theta, ns, rate, zero, dt)
+        ctl[4] = tau
+        _read_row(scene, rp, theta, tau, row)
+    return dts.size
 
 
 def newton_tol(rtol: float) -> float:
@@ -973,7 +1167,7 @@ def warmup() -> None:
         1.0,
         out,
     )
-    readout(fp, ip, np.zeros(2))
+    readout(fp, ip, np.zeros(2), 0.0)
     fp, ip = pack_flat(fs.scene, _NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_))
     step_flat(
         MODEL_FIRST_ORDER,
@@ -992,3 +1186,25 @@ def warmup() -> None:
         1.0,
         out[:5],
     )
+    for model, y, scene_body in (
+        (MODEL_FULL, np.zeros(4), (fs.body, fs.damping, fs.keep)),
+        (MODEL_FIRST_ORDER, np.zeros(2), (_NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_))),
+    ):
+        fp, ip = pack_flat(fs.scene, *scene_body)
+        rp = pack_readout(fs.scene[0], 0.0, 2, np.zeros(0), np.zeros(0), np.zeros(0))
+        rows = np.zeros((1, 2 + ROW_EXTRA))
+        run_samples(
+            model,
+            fp,
+            ip,
+            rp,
+            y,
+            np.zeros(2),
+            np.ones(y.size),
+            np.full(y.size, 1e-8),
+            np.array([1e-4, newton_tol(1e-4), 0.0, 1.0, 0.0]),
+            np.full(1, 1e-3),
+            np.full(1, 0.01),
+            rows,
+        )
+        read_row(fp, ip, rp, np.zeros(2), 0.0, rows[0])

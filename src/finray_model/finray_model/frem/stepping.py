@@ -35,7 +35,6 @@ from . import jit_first_order as _jfo
 from . import kernels as _k
 from . import loads as _loads
 from .chain_statics import CROSSOVER, ChainStatics
-from .compiled import compiled
 from .dynamics import FingerDynamics
 from .errors import DynamicsError
 from .signals import Constant, Ramp
@@ -220,17 +219,6 @@ class QuasiStaticStepper(Stepper):
 
 
 # ====================================================================== dynamic fidelities
-@compiled
-def _decay(theta, first, rate, zero, dt):
-    """Unloaded distal joints of the inertia-free model over dt: theta_j e^{-k_j dt / c_j}
-    (c_j > 0), 0 (c_j = 0 < k_j: no damping, relaxed at once), held (k_j = c_j = 0)."""
-    for j in range(first, theta.size):
-        if zero[j - first]:
-            theta[j] = 0.0
-        else:
-            theta[j] *= math.exp(-rate[j - first] * dt)
-
-
 class _Integrated(Stepper):
     """Shared part of the dynamic steppers: the scene recompiled with the motor as a ramp whose two
     knots each step rewrites (the torque linear over the sample interval), packed flat for
@@ -310,9 +298,77 @@ class _Integrated(Stepper):
 
     def readout(self, state: StepState) -> tuple[np.ndarray, np.ndarray, float]:
         """Penalty forces [N], each contact's [gap, link, offset, px, py, nx, ny] (link 0-based)
-        and max |tau_m e_1 + Q - K theta| [N m] over the whole chain at ``state``, compiled."""
-        forces, info, fmax = _jd.readout(self._fp, self._ip, state.theta)
+        and max |tau_m e_1 + Q - K theta| [N m] over the whole chain at ``state`` (its own motor
+        torque), compiled."""
+        forces, info, fmax = _jd.readout(self._fp, self._ip, state.theta, state.motor_torque)
         return forces, info, max(float(fmax), self._distal_torque(state.theta))
+
+    # ------------------------------------------------------------------ compiled read-out
+    #: width of a read-out row (:meth:`run`): the N angles, then the columns ``jit_dynamics.ROW_*``
+    @property
+    def row_width(self) -> int:
+        return self.n + _jd.ROW_EXTRA
+
+    def load(self, state: StepState) -> None:
+        """Make ``state`` the state :meth:`run` continues from."""
+        self._theta[:] = state.theta
+        self._y[:] = self._pack_state(state)
+        self._ctl[2] = state.next_step
+        self._ctl[3] = state.faccon
+        self._ctl[4] = state.motor_torque
+
+    def run(self, dts: np.ndarray, taus: np.ndarray, rows: np.ndarray) -> int:
+        """Step from the loaded state over the intervals ``dts`` [s] (each ending at the torque
+        ``taus[i]``) and read each sample out into ``rows[i]`` (:func:`.jit_dynamics.run_samples`:
+        angles, fingertip, contact, residual, status, steps), in one compiled call; stops at the
+        first failed interval.  Returns the number of intervals done."""
+        return int(
+            _jd.run_samples(
+                self.model,
+                self._fp,
+                self._ip,
+                self._rp,
+                self._y,
+                self._theta,
+                self._bdiag,
+                self._atol,
+                self._ctl,
+                dts,
+                taus,
+                rows,
+            )
+        )
+
+    def read(self, state: StepState, row: np.ndarray) -> None:
+        """The read-out row of ``state`` (e.g. a restart), as :meth:`run` writes it."""
+        _jd.read_row(self._fp, self._ip, self._rp, state.theta, state.motor_torque, row)
+
+    def current(self, t: float) -> StepState:
+        """The state :meth:`run` left, as a :class:`StepState` at time ``t``."""
+        return StepState(
+            float(t),
+            self._theta.copy(),
+            self._rates(),
+            float(self._ctl[4]),
+            next_step=float(self._ctl[2]),
+            faccon=float(self._ctl[3]),
+        )
+
+    @abstractmethod
+    def _pack_state(self, state: StepState) -> np.ndarray:
+        """The integrated system's state vector of ``state``."""
+
+    @abstractmethod
+    def _rates(self) -> np.ndarray:
+        """The joint rates of the state :meth:`run` left."""
+
+    def _init_run(
+        self, integrated: int, kd: np.ndarray, rate: np.ndarray, zero: np.ndarray
+    ) -> None:
+        ch = self.dynamics.chain
+        self._rp = _jd.pack_readout(ch.lengths, float(ch.base_offset), integrated, kd, rate, zero)
+        self._theta = np.zeros(self.n)
+        self._ctl = np.array([self.rtol, self._newton_tol, 0.0, 1.0, 0.0])
 
     def _distal_torque(self, theta: np.ndarray) -> float:
         """max |k_j theta_j| over the joints the packed scene leaves out (first-order: distal)."""
@@ -392,6 +448,14 @@ class FirstOrderStepper(_Integrated):
         self._rate = np.divide(kd, cd, out=np.zeros_like(kd), where=cd > 0)
         self._zero = np.ascontiguousarray((cd == 0) & (kd > 0))
         self._kd = [float(v) for v in kd]
+        self._init_run(self.ns, kd, self._rate, self._zero)
+        self._y = np.zeros(self.ns)
+
+    def _pack_state(self, state: StepState) -> np.ndarray:
+        return state.theta[: self.ns]
+
+    def _rates(self) -> np.ndarray:
+        return np.zeros(self.n)
 
     def _distal_torque(self, theta: np.ndarray) -> float:
         # a handful of joints: plain floats are cheaper than NumPy calls here
@@ -406,7 +470,7 @@ class FirstOrderStepper(_Integrated):
         theta = state.theta.copy()
         if ok:
             theta[:ns] = self._out[:ns]
-            _decay(theta, ns, self._rate, self._zero, dt)
+            _jd.decay(theta, ns, self._rate, self._zero, dt)
         return self._finish(theta, np.zeros(self.n), t + dt, float(motor_torque), ok, ns)
 
 
@@ -442,6 +506,14 @@ class FullDynamicsStepper(_Integrated):
         self._bdiag = np.ones(2 * n)
         self._atol = np.concatenate((np.full(n, self.atol), np.full(n, self.rate_atol)))
         self._y = np.zeros(2 * n)
+        self._init_run(n, np.zeros(0), np.zeros(0), np.zeros(0))
+        self._ystep = np.zeros(2 * n)
+
+    def _pack_state(self, state: StepState) -> np.ndarray:
+        return np.concatenate((state.theta, state.dtheta))
+
+    def _rates(self) -> np.ndarray:
+        return self._y[self.n :].copy()
 
     def _initial_rates(self, dtheta0: np.ndarray | None) -> np.ndarray:
         dth = self._checked(dtheta0, "dtheta0")
@@ -450,7 +522,7 @@ class FullDynamicsStepper(_Integrated):
 
     def step(self, state: StepState, t: float, dt: float, motor_torque: float) -> StepState:
         n = self.n
-        y = self._y
+        y = self._ystep
         y[:n] = state.theta
         y[n:] = state.dtheta
         ok = self._advance(y, state, t, dt, motor_torque)
