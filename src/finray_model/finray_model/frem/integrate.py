@@ -705,7 +705,7 @@ def _run_model(
         if compiled and method == "trbdf2" and t_eval is not None and not options:
             packed = _jit.compile_scene(sub)
         if packed is not None:
-            ode = _jit.integrate_first_order(
+            ode = _jd.integrate_first_order(
                 packed,
                 (t0, t1),
                 theta0[:ns],

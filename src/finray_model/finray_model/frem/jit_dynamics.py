@@ -50,6 +50,7 @@ __all__ = [
     "FullScene",
     "compile_full",
     "held_joints",
+    "integrate_first_order",
     "integrate_full",
     "newton_tol",
     "pack_flat",
@@ -410,10 +411,13 @@ def _run(
     body,
     damping,
     keep,
+    carry,
 ):
     """TR-BDF2 over the segments ``bounds``; returns outputs at ``t_eval`` and the step to try next.
 
-    ``atol`` is per component (n,).
+    ``atol`` is per component (n,).  ``carry``: a last step shortened to land on a segment end
+    does not shrink the next one (the per-sample steppers and the full model; the first-order
+    offline path keeps :func:`.integrate.trbdf2`'s step sequence exactly).
     """
     n = y0.size
     m = t_eval.size
@@ -575,9 +579,7 @@ def _run(
                 stats[1] += 1
             fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             step = step * fac
-            if (
-                last
-            ):  # a last step shortened to land on the segment end does not shrink the next one
+            if last and carry:
                 step = max(step, full_step)
     return out_y, out_p, nout, OK, bounds[-1], stats, step, faccon
 
@@ -662,6 +664,67 @@ def _newton_tol(rtol: float) -> float:
     return float(max(10 * _EPS / rtol, min(0.03, rtol**0.5)))
 
 
+def _integrate(
+    model: int,
+    y0: np.ndarray,
+    bdiag: np.ndarray,
+    t_span: tuple[float, float],
+    t_eval: Any,
+    breakpoints: Any,
+    rtol: float,
+    atol: np.ndarray,
+    max_steps: int,
+    newton_maxiter: int,
+    parts: tuple[Any, Any, np.ndarray, np.ndarray],
+    carry: bool,
+) -> OdeResult:
+    """The offline drivers' common part: checks, segments, the compiled run, the OdeResult."""
+    t0, t1 = float(t_span[0]), float(t_span[1])
+    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+        raise DynamicsError(f"t_span must be finite with t1 > t0, got {t_span}")
+    bounds = np.array([t0, *sorted(float(b) for b in breakpoints if t0 < b < t1), t1], dtype=float)
+    te = np.ascontiguousarray(t_eval, dtype=float)
+    if (
+        te.ndim != 1
+        or np.any(np.diff(te) < 0)
+        or (te.size and (te[0] < t0 - 1e-12 or te[-1] > t1 + 1e-12))
+    ):
+        raise DynamicsError("t_eval must be sorted and inside t_span")
+    scene, body, damping, keep = parts
+    out_y, out_p, nout, status, t_stop, stats, _, _ = _run(
+        model,
+        np.ascontiguousarray(y0, dtype=float),
+        np.ascontiguousarray(bdiag, dtype=float),
+        bounds,
+        te,
+        float(rtol),
+        atol,
+        int(max_steps),
+        int(newton_maxiter),
+        _newton_tol(rtol),
+        0.0,
+        1.0,
+        scene,
+        body,
+        damping,
+        keep,
+        carry,
+    )
+    ok = status == OK
+    msg = MESSAGES[int(status)] if ok else f"{MESSAGES[int(status)]} at t = {t_stop:.6g}"
+    keys = dict(
+        zip(
+            ("nfev", "njev", "nlu", "nsteps", "nreject", "nit"),
+            (int(v) for v in stats),
+            strict=True,
+        )
+    )
+    start = int(np.searchsorted(te, t0, side="left"))
+    return OdeResult(
+        te[start:nout], out_y[start:nout], ok, 0 if ok else -1, msg, yp=out_p[start:nout], **keys
+    )
+
+
 def integrate_full(
     scene: FullScene,
     t_span: tuple[float, float],
@@ -680,52 +743,58 @@ def integrate_full(
     ``atol``: a number or per component (2N,) (angles [rad], then rates [rad/s]).  Held joints
     keep their initial angle and have zero rate whatever ``dtheta0`` says.
     """
-    t0, t1 = float(t_span[0]), float(t_span[1])
-    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
-        raise DynamicsError(f"t_span must be finite with t1 > t0, got {t_span}")
     n = scene.n
     y0 = np.concatenate(
         (np.asarray(theta0, dtype=float).reshape(n), np.asarray(dtheta0, dtype=float).reshape(n))
     )
     y0[n:][~scene.keep] = 0.0
-    bounds = np.array([t0, *sorted(float(b) for b in breakpoints if t0 < b < t1), t1], dtype=float)
-    te = np.ascontiguousarray(t_eval, dtype=float)
-    if (
-        te.ndim != 1
-        or np.any(np.diff(te) < 0)
-        or (te.size and (te[0] < t0 - 1e-12 or te[-1] > t1 + 1e-12))
-    ):
-        raise DynamicsError("t_eval must be sorted and inside t_span")
-    out_y, out_p, nout, status, t_stop, stats, _, _ = _run(
+    return _integrate(
         MODEL_FULL,
         y0,
         np.ones(2 * n),
-        bounds,
-        te,
-        float(rtol),
+        t_span,
+        t_eval,
+        breakpoints,
+        rtol,
         _atol(atol, 2 * n),
-        int(max_steps),
-        int(newton_maxiter),
-        _newton_tol(rtol),
-        0.0,
-        1.0,
-        scene.scene,
-        scene.body,
-        scene.damping,
-        scene.keep,
+        max_steps,
+        newton_maxiter,
+        (scene.scene, scene.body, scene.damping, scene.keep),
+        True,
     )
-    ok = status == OK
-    msg = MESSAGES[int(status)] if ok else f"{MESSAGES[int(status)]} at t = {t_stop:.6g}"
-    keys = dict(
-        zip(
-            ("nfev", "njev", "nlu", "nsteps", "nreject", "nit"),
-            (int(v) for v in stats),
-            strict=True,
-        )
-    )
-    start = int(np.searchsorted(te, t0, side="left"))
-    return OdeResult(
-        te[start:nout], out_y[start:nout], ok, 0 if ok else -1, msg, yp=out_p[start:nout], **keys
+
+
+def integrate_first_order(
+    scene: _jfo.CompiledScene,
+    t_span: tuple[float, float],
+    y0: np.ndarray,
+    mass: np.ndarray,
+    t_eval: np.ndarray,
+    breakpoints: Any = (),
+    *,
+    rtol: float = 1e-4,
+    atol: float = 1e-8,
+    max_steps: int = 200_000,
+    newton_maxiter: int = 6,
+) -> OdeResult:
+    """Integrate B theta' = F(t, theta) (the first-order model, B = diag(``mass``): the damping,
+    zero entries algebraic) with the compiled TR-BDF2 on ``scene``
+    (:func:`.jit_first_order.compile_scene`); the same step sequence as
+    :func:`.integrate.trbdf2`."""
+    y = np.ascontiguousarray(y0, dtype=float).reshape(-1)
+    return _integrate(
+        MODEL_FIRST_ORDER,
+        y,
+        np.asarray(mass, dtype=float).reshape(y.size),
+        t_span,
+        t_eval,
+        breakpoints,
+        rtol,
+        _atol(atol, y.size),
+        max_steps,
+        newton_maxiter,
+        (scene.args, _NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_)),
+        False,
     )
 
 
@@ -889,6 +958,7 @@ def _interval(model, scene, body, damping, keep, y, bdiag, t, dt, tau0, tau1, ct
         body,
         damping,
         keep,
+        True,
     )
     ok = status == OK and nout == 1
     for j in range(y.size):
