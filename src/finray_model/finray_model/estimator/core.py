@@ -387,6 +387,12 @@ class Estimator:
             )
         return est
 
+    @property
+    def batch_available(self) -> bool:
+        """:meth:`sensorless_batch` takes this estimator's fidelity (quasi-static, or a dynamic
+        one with the compiled read-out)."""
+        return self._dynamic is None or self._dynamic.compiled_readout
+
     def sensorless_batch(
         self,
         stamp_ns: ArrayLike,
@@ -396,7 +402,10 @@ class Estimator:
         *,
         timing_samples: int = 256,
     ) -> SensorlessBatch:
-        """Sensorless quasi-static estimates of a run of samples, as arrays (replay's fast path).
+        """Sensorless estimates of a run of samples, as arrays (replay's fast path).
+
+        Dynamic fidelities (compiled read-out): :meth:`_dynamic_batch`, the same estimates as
+        :meth:`update` sample after sample, runs of samples in one compiled call.  Quasi-static:
 
         The same solves, warm starts, flags and forces as :meth:`update` on
         ``Sample(stamp_ns[i], seq[i], motor_torque[i], status=status[i])`` one after the other
@@ -410,12 +419,9 @@ class Estimator:
         estimator's warm start afterwards is that of the last sample, as after :meth:`update`.
 
         Raises:
-            EstimatorError: not a quasi-static estimator, or arrays of different lengths.
+            EstimatorError: a dynamic estimator without the compiled read-out, or arrays of
+                different lengths.
         """
-        if self._dynamic is not None:
-            raise EstimatorError(
-                f"sensorless_batch is for the quasi-static fidelity, not {self.fidelity}"
-            )
         tq = np.ascontiguousarray(motor_torque, dtype=float).reshape(-1)
         S, n, nc = tq.size, self._n, len(self.contacts)
         t = np.asarray(stamp_ns, dtype=np.int64).reshape(-1)
@@ -430,6 +436,13 @@ class Estimator:
                 f"stamp_ns, seq, motor_torque and status must have one entry per sample, got "
                 f"{t.size}, {sq.size}, {S}, {stat.size}"
             )
+        if self._dynamic is not None:
+            if not self._dynamic.compiled_readout:
+                raise EstimatorError(
+                    f"sensorless_batch of the {self.fidelity} model needs the compiled read-out "
+                    "(DynamicsConfig(compiled=True, compiled_readout=True))"
+                )
+            return self._dynamic_batch(tq, t, sq, stat, timing_samples)
         TH = np.full((S, n), np.nan)
         LAM = np.zeros((S, nc))
         ACT = np.zeros((S, nc), dtype=np.bool_)
@@ -518,6 +531,80 @@ class Estimator:
         valid = OK & ((stat & self.config.invalid_status) == 0)
         return SensorlessBatch(
             t, sq, TH, force, sigma, cidx, cidx >= 0, OK.copy(), valid, RN, NIT, solve_time
+        )
+
+    def _dynamic_batch(
+        self, tq: np.ndarray, t: np.ndarray, sq: np.ndarray, stat: np.ndarray, count: int
+    ) -> SensorlessBatch:
+        """:meth:`sensorless_batch` of a dynamic fidelity: the runs of samples that continue the
+        state go through :meth:`.dynamic.DynamicModel.run_rows` (one compiled call per run), the
+        others (a (re)start, a torque that is not finite) and ``count`` timing samples spread
+        over the batch through :meth:`update`, whose compiled path is the same kernel on one
+        sample: the states, and so the estimates, are those of :meth:`update` sample after
+        sample."""
+        dyn = self._dynamic
+        assert dyn is not None  # the caller checked
+        S, n = tq.size, self._n
+        rows = np.full((S, dyn.row_width), np.nan)
+        ok = np.zeros(S, dtype=np.bool_)
+        cidx = np.full(S, -1, dtype=np.int64)
+        solve_time = np.full(S, np.nan)
+        timed = np.zeros(S, dtype=np.bool_)
+        if count > 0 and S > 1:
+            timed[np.unique(np.linspace(1, S - 1, min(count, S - 1)).round().astype(np.int64))] = 1
+        finite = np.isfinite(tq)
+        # sample k may follow sample k - 1 inside one compiled run
+        links = np.zeros(S, dtype=np.bool_)
+        if S > 1:
+            gap = np.diff(t)
+            links[1:] = (gap > 0) & (gap <= dyn.max_gap_ns) & finite[1:] & finite[:-1]
+        links &= ~timed
+        stops = np.flatnonzero(~links)  # runs end before these samples
+        i = 0
+        while i < S:
+            if finite[i] and not timed[i] and dyn.continues(int(t[i])):
+                j = int(stops[np.searchsorted(stops, i, side="right")]) if stops[-1] > i else S
+                done = dyn.run_rows(t[i:j], tq[i:j], rows[i:j])
+                ok[i : i + done] = True
+                hit = rows[i : i + done, n + _jd.ROW_MAGNITUDE] > 0
+                cidx[i : i + done][hit] = rows[i : i + done, n + _jd.ROW_CONTACT][hit]
+                if done < j - i:  # a failed step: nothing estimated, the state reset
+                    rows[i + done, :n] = np.nan
+                    rows[i + done, n + _jd.ROW_FORCE_X : n + _jd.ROW_FORCE_Y + 1] = np.nan
+                    i += done + 1
+                else:
+                    i = j
+                continue
+            e = self.update(
+                Sample(int(t[i]), int(sq[i]), float(tq[i]), None, math.nan, int(stat[i]))
+            )
+            rows[i, :n] = e.joint_angles
+            rows[i, n + _jd.ROW_FORCE_X : n + _jd.ROW_FORCE_Y + 1] = e.contact_force
+            rows[i, n + _jd.ROW_RESIDUAL] = e.residual_norm
+            rows[i, n + _jd.ROW_NSTEPS] = e.iterations
+            ok[i] = e.converged
+            cidx[i] = self._contact_index if e.in_contact else -1
+            if timed[i]:
+                solve_time[i] = e.solve_time
+            i += 1
+        sigma = np.where(ok, self._row_sigma, np.nan)
+        force = rows[:, n + _jd.ROW_FORCE_X : n + _jd.ROW_FORCE_Y + 1].copy()
+        valid = ok & ((stat & self.config.invalid_status) == 0)
+        return SensorlessBatch(
+            t,
+            sq,
+            rows[:, :n].copy(),
+            force,
+            sigma,
+            cidx,
+            cidx >= 0,
+            ok,
+            valid,
+            np.where(ok, rows[:, n + _jd.ROW_RESIDUAL], np.nan),
+            np.where(
+                np.isfinite(rows[:, n + _jd.ROW_NSTEPS]), rows[:, n + _jd.ROW_NSTEPS], 0
+            ).astype(np.int64),
+            solve_time,
         )
 
     def _time_updates(

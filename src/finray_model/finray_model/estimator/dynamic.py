@@ -123,6 +123,7 @@ class DynamicModel:
             if config.compiled_readout:
                 assert isinstance(self.stepper, (FirstOrderStepper, FullDynamicsStepper))
                 self._run = self.stepper
+                _jd.warmup()  # load the compiled kernels outside the hot path
         self._dts = np.zeros(1)
         self._taus = np.zeros(1)
         #: width of a read-out row (:meth:`step_row`, :meth:`run_rows`)

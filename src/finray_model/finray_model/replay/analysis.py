@@ -445,7 +445,7 @@ def run_estimator(
     S, n = d_idx.size, est.chain.n
     # numba: loaded once per process (per argument types), not part of the timing
     est.warm_kernels()
-    if source == "sensorless" and fidelity == "quasi_static" and not keep:
+    if source == "sensorless" and not keep and est.batch_available:
         # the fast path: the same solves as Estimator.update, straight into arrays
         start = time.perf_counter()
         cpu0 = time.process_time()
