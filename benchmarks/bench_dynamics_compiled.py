@@ -2,8 +2,9 @@
 
 1. Per-sample update at N = 8 (the load-cell scene at 1 kHz, the motor torque a slow sine that
    closes and opens the contact): ``Estimator.update`` per fidelity with its dynamic models
-   stepped by the Python TR-BDF2 (``DynamicsConfig(compiled=False)``, today's path) and by the
-   compiled steppers of frem/stepping.py (the default), same tolerances; and the bare steppers.
+   stepped by the Python TR-BDF2 (``DynamicsConfig(compiled=False)``), by the compiled steppers
+   of frem/stepping.py with the Python read-out (``compiled_readout=False``), and by one compiled
+   call that steps and reads out (the default), same tolerances; and the bare steppers.
    Targets: first-order <= 20 us, full dynamics <= 50 us.
 2. Full dynamics offline, 1 s at N = 8 on the Fig. 14 scenarios: scipy Radau and the Python
    TR-BDF2 (today) beside the compiled TR-BDF2 of frem/jit_dynamics.py (free hinge held, and
@@ -101,14 +102,18 @@ def per_sample(quick: bool) -> list[str]:
     dyn = S.penalty_scene(scene.chain, scene.contacts, penalty_stiffness=PENALTY)
     for fidelity in S.FIDELITIES:
         # Estimator.update (sensorless): today's Python stepping (compiled=False) and the new one
-        variants = [("Estimator.update", True)]
+        # (label, compiled stepper, compiled read-out)
+        variants = [("Estimator.update", True, True)]
         if fidelity != "quasi_static":
             variants = [
-                ("today: Estimator.update (Python TR-BDF2)", False),
-                ("new: Estimator.update (compiled stepper)", True),
+                ("before: Estimator.update (Python TR-BDF2)", False, False),
+                ("before: Estimator.update (compiled stepper, Python read-out)", True, False),
+                ("new: Estimator.update (compiled step + read-out)", True, True),
             ]
-        for label, compiled in variants:
-            dyn_cfg = DynamicsConfig(penalty_stiffness=PENALTY, compiled=compiled)
+        for label, compiled, readout in variants:
+            dyn_cfg = DynamicsConfig(
+                penalty_stiffness=PENALTY, compiled=compiled, compiled_readout=readout
+            )
             est = Estimator.from_scene(
                 scene, EstimatorConfig(fidelity=fidelity, uncertainty=False, dynamics=dyn_cfg)
             )
@@ -127,7 +132,7 @@ def per_sample(quick: bool) -> list[str]:
                 run(i)
             st = _timed_loop(run_next, n_run - 3)
             tol = "statics 1e-10" if fidelity == "quasi_static" else "rtol 1e-5, atol 1e-9"
-            bold = "**" if compiled and fidelity != "quasi_static" else ""
+            bold = "**" if readout and fidelity != "quasi_static" else ""
             rows.append(
                 f"| {fidelity} | {label} | {tol} | {n_run - 3} | {bold}{_f(st['p50'])}{bold} | "
                 f"{_f(st['p99'])} | {_f(st['cpu'])} |  | {100 * ok[0] / n_run:.4g} % |"
@@ -162,6 +167,36 @@ def per_sample(quick: bool) -> list[str]:
                 f"{_f(st['p99'])} | {_f(st['cpu'])} | {steps[0] / (count - 1):.3g} | "
                 f"{100 * good[0] / (count - 1):.4g} % |"
             )
+            if not isinstance(stepper, (S.FirstOrderStepper, S.FullDynamicsStepper)):
+                continue
+            # the compiled step + read-out: one sample per call (the live node), and the whole
+            # run in one call (the replay's batch pass)
+            width = stepper.row_width
+            out = np.empty((count, width))
+            dts = np.diff(t)
+            for mode in ("one sample per call", "the run in one call"):
+                stepper.load(stepper.start(0.0, float(tau[0])))
+                stepper.run(dts[:1], tau[1:2], out[:1])  # warm-up
+                c0 = time.process_time()
+                if mode == "the run in one call":
+                    w0 = time.perf_counter()
+                    done = stepper.run(dts[1:], tau[2:], out[1:])
+                    wall = [(time.perf_counter() - w0) / max(done, 1)]
+                else:
+                    wall, done = [], 0
+                    for i in range(1, count):
+                        w0 = time.perf_counter()
+                        done += stepper.run(dts[i : i + 1], tau[i + 1 : i + 2], out[i : i + 1])
+                        wall.append(time.perf_counter() - w0)
+                cpu = time.process_time() - c0
+                st = _stats(wall, cpu * len(wall) / max(done, 1))
+                p99 = _f(st["p99"]) if len(wall) > 1 else ""
+                rows.append(
+                    f"| {fidelity} | new, bare: {type(stepper).__name__}.run (step + read-out, "
+                    f"{mode}) | {label} | {count - 1} | {_f(st['p50'])} | {p99} | "
+                    f"{_f(st['cpu'])} | {out[1:, -2].mean():.3g} | "
+                    f"{100 * done / (count - 1):.4g} % |"
+                )
     return rows
 
 

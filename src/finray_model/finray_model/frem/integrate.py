@@ -29,17 +29,25 @@ import math
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.integrate
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from . import fidelity as _fid
 from . import jit_dynamics as _jd
 from . import jit_first_order as _jit
+from .chain import Chain
+from .dynamics import FingerDynamics
 from .errors import DynamicsError
 from .oderesult import OdeResult
+
+#: f(t, y) and (f, df/dy) of the integrators
+Rhs = Callable[[float, np.ndarray], np.ndarray]
+RhsJac = Callable[[float, np.ndarray], tuple[np.ndarray, np.ndarray]]
+_T = TypeVar("_T")
 
 __all__ = ["DynamicsResult", "OdeResult", "simulate", "solve_ivp_segments", "trbdf2"]
 
@@ -52,12 +60,16 @@ _EPS = np.finfo(float).eps
 _STAT_KEYS = ("nfev", "njev", "nlu", "nsteps", "nreject", "nit")
 
 
-def _segments(t0: float, t1: float, breakpoints: Sequence[float]) -> list[tuple[float, float]]:
+def _segments(
+    t0: float, t1: float, breakpoints: Sequence[float] | np.ndarray
+) -> list[tuple[float, float]]:
     pts = [t0, *sorted(b for b in breakpoints if t0 < b < t1), t1]
     return [(a, b) for a, b in itertools.pairwise(pts) if b > a]
 
 
-def _nudged(fun: Callable, a: float, b: float) -> Callable:
+def _nudged(
+    fun: Callable[[float, np.ndarray], _T], a: float, b: float
+) -> Callable[[float, np.ndarray], _T]:
     """fun with its time argument kept inside the open interval (a, b).
 
     The inputs' one-sided limits at the segment ends are what the integrator sees.
@@ -67,7 +79,7 @@ def _nudged(fun: Callable, a: float, b: float) -> Callable:
     if hi <= lo:
         lo = hi = 0.5 * (a + b)
 
-    def wrapped(t, y):
+    def wrapped(t: float, y: np.ndarray) -> _T:
         return fun(min(max(t, lo), hi), y)
 
     return wrapped
@@ -91,8 +103,10 @@ class _IterationMatrix:
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         if self._inv is not None:
-            return self._inv @ r
-        return scipy.linalg.lu_solve(self._lu, r, check_finite=False)
+            out: np.ndarray = self._inv @ r
+            return out
+        x: np.ndarray = scipy.linalg.lu_solve(self._lu, r, check_finite=False)
+        return x
 
 
 def _wrms(v: np.ndarray, scale: np.ndarray) -> float:
@@ -101,19 +115,19 @@ def _wrms(v: np.ndarray, scale: np.ndarray) -> float:
 
 
 def trbdf2(
-    fun: Callable[[float, np.ndarray], np.ndarray],
-    fun_jac: Callable[[float, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    fun: Rhs,
+    fun_jac: RhsJac,
     t_span: tuple[float, float],
-    y0,
+    y0: ArrayLike,
     *,
-    mass=None,
+    mass: ArrayLike | None = None,
     rtol: float = 1e-6,
     atol: float | np.ndarray = 1e-9,
     h: float | None = None,
     first_step: float | None = None,
     max_step: float = np.inf,
-    t_eval=None,
-    breakpoints: Sequence[float] = (),
+    t_eval: ArrayLike | None = None,
+    breakpoints: Sequence[float] | np.ndarray = (),
     max_steps: int = 200_000,
     newton_maxiter: int = 6,
     newton_tol: float | None = None,
@@ -314,7 +328,16 @@ def trbdf2(
     return result(True, "The solver successfully reached the end of the integration interval.", t1)
 
 
-def _dense(ts, prev, t0, y0, tg, yg, t1, y1):
+def _dense(
+    ts: np.ndarray,
+    prev: tuple[float, np.ndarray] | None,
+    t0: float,
+    y0: np.ndarray,
+    tg: float,
+    yg: np.ndarray,
+    t1: float,
+    y1: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Dense output on [t0, t1]: the quadratic through the previous, current and new step ends.
 
     The step-end values are the accurate ones: the trapezoidal stage value yg carries an O(h^2)
@@ -326,29 +349,50 @@ def _dense(ts, prev, t0, y0, tg, yg, t1, y1):
     return _quad_interp(ts, prev[0], prev[1], t0, y0, t1, y1)
 
 
-def _quad_interp(ts, t0, y0, tg, yg, t1, y1):
+def _quad_interp(
+    ts: ArrayLike,
+    t0: float,
+    y0: np.ndarray,
+    tg: float,
+    yg: np.ndarray,
+    t1: float,
+    y1: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Quadratic through (t0, y0), (tg, yg), (t1, y1).
 
     Returns its values and slopes at ``ts`` (k,) -> (k, n).
     """
-    ts = np.asarray(ts, dtype=float)[:, None]
+    tc = np.asarray(ts, dtype=float)[:, None]
     d0 = (t0 - tg) * (t0 - t1)
     dg = (tg - t0) * (tg - t1)
     d1 = (t1 - t0) * (t1 - tg)
     val = (
-        ((ts - tg) * (ts - t1) / d0) * y0
-        + ((ts - t0) * (ts - t1) / dg) * yg
-        + ((ts - t0) * (ts - tg) / d1) * y1
+        ((tc - tg) * (tc - t1) / d0) * y0
+        + ((tc - t0) * (tc - t1) / dg) * yg
+        + ((tc - t0) * (tc - tg) / d1) * y1
     )
     der = (
-        ((2 * ts - tg - t1) / d0) * y0
-        + ((2 * ts - t0 - t1) / dg) * yg
-        + ((2 * ts - t0 - tg) / d1) * y1
+        ((2 * tc - tg - t1) / d0) * y0
+        + ((2 * tc - t0 - t1) / dg) * yg
+        + ((2 * tc - t0 - tg) / d1) * y1
     )
     return val, der
 
 
-def _newton(fun, t, z, bdiag, rhs, dh, itm, jac, scale, tol, maxiter, stats):
+def _newton(
+    fun: Rhs,
+    t: float,
+    z: np.ndarray,
+    bdiag: np.ndarray,
+    rhs: np.ndarray,
+    dh: float,
+    itm: _IterationMatrix,
+    jac: np.ndarray,
+    scale: np.ndarray,
+    tol: float,
+    maxiter: int,
+    stats: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray, bool]:
     """Simplified Newton for B z - dh f(t, z) = rhs with the factorised B - dh J.
 
     Convergence test as Hairer & Wanner's RADAU5: ``faccon * |dz| < tol`` with
@@ -359,8 +403,8 @@ def _newton(fun, t, z, bdiag, rhs, dh, itm, jac, scale, tol, maxiter, stats):
     tolerance.
     """
     faccon = max(stats.get("faccon", 1.0), _EPS) ** 0.8
-    dz_norm_old = None
-    f = None
+    dz_norm_old: float | None = None
+    f = np.full(z.size, np.nan)
     for _ in range(maxiter):
         f = fun(t, z)
         stats["nfev"] += 1
@@ -384,7 +428,15 @@ def _newton(fun, t, z, bdiag, rhs, dh, itm, jac, scale, tol, maxiter, stats):
     return z, f, False
 
 
-def _make_consistent(fun_jac, t, y, alg, stats, maxiter: int = 50, tol: float = 1e-12):
+def _make_consistent(
+    fun_jac: RhsJac,
+    t: float,
+    y: np.ndarray,
+    alg: np.ndarray,
+    stats: dict[str, Any],
+    maxiter: int = 50,
+    tol: float = 1e-12,
+) -> tuple[bool, np.ndarray]:
     """Newton on the algebraic rows f_a(t, y) = 0 over the algebraic components."""
     y = y.copy()
     idx = np.flatnonzero(alg)
@@ -403,18 +455,18 @@ def _make_consistent(fun_jac, t, y, alg, stats, maxiter: int = 50, tol: float = 
 
 
 def solve_ivp_segments(
-    fun,
-    t_span,
-    y0,
+    fun: Rhs,
+    t_span: tuple[float, float],
+    y0: ArrayLike,
     *,
     method: str = "Radau",
-    jac=None,
+    jac: Callable[[float, np.ndarray], np.ndarray] | None = None,
     rtol: float = 1e-6,
-    atol=1e-9,
-    t_eval=None,
-    breakpoints: Sequence[float] = (),
+    atol: float | ArrayLike = 1e-9,
+    t_eval: ArrayLike | None = None,
+    breakpoints: Sequence[float] | np.ndarray = (),
     max_nfev: int | None = None,
-    **options,
+    **options: Any,
 ) -> OdeResult:
     """scipy.integrate.solve_ivp restarted at each breakpoint, with an evaluation budget.
 
@@ -427,9 +479,10 @@ def solve_ivp_segments(
     t0, t1 = float(t_span[0]), float(t_span[1])
     y = np.array(y0, dtype=float).reshape(-1)
     stats: dict[str, Any] = {"nfev": 0, "njev": 0, "nlu": 0, "nsteps": 0, "nreject": 0, "nit": 0}
-    t_eval = None if t_eval is None else np.asarray(t_eval, dtype=float)
-    ts, ys = [], []
-    if t_eval is None or (t_eval.size and t_eval[0] <= t0):
+    te = None if t_eval is None else np.asarray(t_eval, dtype=float)
+    ts: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    if te is None or (te.size and te[0] <= t0):
         ts.append(np.array([t0]))
         ys.append(y[None, :].copy())
 
@@ -440,7 +493,7 @@ def solve_ivp_segments(
     for a, b in _segments(t0, t1, breakpoints):
         f_seg = _nudged(fun, a, b)
 
-        def f_counted(t, yy, f_seg=f_seg):
+        def f_counted(t: float, yy: np.ndarray, f_seg: Rhs = f_seg) -> np.ndarray:
             count[0] += 1
             if max_nfev is not None and count[0] > max_nfev:
                 raise _Budget
@@ -457,7 +510,7 @@ def solve_ivp_segments(
                 method=method,
                 rtol=rtol,
                 atol=atol,
-                dense_output=t_eval is not None,
+                dense_output=te is not None,
                 **kw,
             )
         except _Budget:
@@ -476,11 +529,11 @@ def solve_ivp_segments(
         stats["njev"] += int(sol.njev)
         stats["nlu"] += int(sol.nlu)
         stats["nsteps"] += max(len(sol.t) - 1, 0)
-        if t_eval is not None:
-            sel = (t_eval > a) & (t_eval <= b)
+        if te is not None:
+            sel = (te > a) & (te <= b)
             if np.any(sel):
-                ts.append(t_eval[sel])
-                ys.append(sol.sol(t_eval[sel]).T)
+                ts.append(te[sel])
+                ys.append(sol.sol(te[sel]).T)
         else:
             ts.append(sol.t[1:])
             ys.append(sol.y[:, 1:].T)
@@ -543,30 +596,31 @@ class DynamicsResult:
     nit: int = 0
     wall_time: float = 0.0
     solved_joints: int = 0
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
-    def tip(self, chain) -> np.ndarray:
+    def tip(self, chain: Chain) -> np.ndarray:
         """Fingertip positions (T, 2) [m]."""
-        return chain.joint_positions(self.theta)[..., -1, :]
+        tip: np.ndarray = chain.joint_positions(self.theta)[..., -1, :]
+        return tip
 
 
 def simulate(
-    dynamics,
+    dynamics: FingerDynamics,
     t_span: tuple[float, float],
-    theta0=None,
-    dtheta0=None,
+    theta0: ArrayLike | None = None,
+    dtheta0: ArrayLike | None = None,
     *,
     fidelity: str = "auto",
-    t_eval=None,
+    t_eval: ArrayLike | None = None,
     method: str = "trbdf2",
     rtol: float = 1e-4,
     atol: float = 1e-8,
     reduce_unloaded: bool = True,
-    selection: dict | None = None,
+    selection: dict[str, Any] | None = None,
     max_steps: int = 200_000,
     compiled: bool = True,
     hinge: str = "free",
-    **options,
+    **options: Any,
 ) -> DynamicsResult:
     """Simulate the finger from (theta0, dtheta0) over ``t_span``.
 
@@ -584,9 +638,10 @@ def simulate(
         rtol, atol: integrator tolerances (angles in rad, rates in rad/s).
         reduce_unloaded: integrate only the joints up to the last loaded link when the model is
             inertia-free (the distal ones then have closed forms).
-        compiled: run the first-order model with the compiled TR-BDF2 of :mod:`.jit_first_order`
-            and the full model with that of :mod:`.jit_dynamics` when the scene allows it (kernel
-            loads, piecewise-linear signals, ``t_eval`` given, no integrator options); the same
+        compiled: run the first-order and the full model with the compiled TR-BDF2 of
+            :mod:`.jit_dynamics` (the scene packed by :mod:`.jit_first_order`) when the scene
+            allows it (kernel loads, piecewise-linear signals, ``t_eval`` given, no integrator
+            options); the same
             algorithm as :func:`trbdf2` (same steps), 10-100x faster.
         hinge: full model: "free" (eq. 19's free tip joint swings, the paper-literal model every
             method solves) or "hold" (free hinges beyond every load held, the links still carried:
@@ -597,13 +652,13 @@ def simulate(
     """
     start = _time.perf_counter()
     n = dynamics.n
-    theta0 = np.zeros(n) if theta0 is None else np.array(theta0, dtype=float).reshape(n)
-    dtheta0 = np.zeros(n) if dtheta0 is None else np.array(dtheta0, dtype=float).reshape(n)
-    if not (np.all(np.isfinite(theta0)) and np.all(np.isfinite(dtheta0))):
+    th0 = np.zeros(n) if theta0 is None else np.array(theta0, dtype=float).reshape(n)
+    dth0 = np.zeros(n) if dtheta0 is None else np.array(dtheta0, dtype=float).reshape(n)
+    if not (np.all(np.isfinite(th0)) and np.all(np.isfinite(dth0))):
         raise DynamicsError("initial state must be finite")
     if fidelity == "auto":
         choice = _fid.select_fidelity(
-            dynamics, t_span=t_span, theta0=theta0, t_eval=t_eval, **(selection or {})
+            dynamics, t_span=t_span, theta0=th0, t_eval=t_eval, **(selection or {})
         )
     else:
         if selection:
@@ -613,8 +668,8 @@ def simulate(
         dynamics,
         choice,
         t_span,
-        theta0,
-        dtheta0,
+        th0,
+        dth0,
         t_eval=t_eval,
         method=method,
         rtol=rtol,
@@ -628,7 +683,14 @@ def simulate(
     return res
 
 
-def _distal(dynamics, first: int, t: np.ndarray, t0: float, theta0: np.ndarray, model: str):
+def _distal(
+    dynamics: FingerDynamics,
+    first: int,
+    t: np.ndarray,
+    t0: float,
+    theta0: np.ndarray,
+    model: str,
+) -> tuple[np.ndarray, np.ndarray]:
     """Closed-form angles/rates of the unloaded joints first+1..N (inertia-free models)."""
     k = dynamics.chain.stiffness[first:]
     c = dynamics.chain.damping[first:]
@@ -644,20 +706,20 @@ def _distal(dynamics, first: int, t: np.ndarray, t0: float, theta0: np.ndarray, 
 
 
 def _run_model(
-    dynamics,
-    choice,
-    t_span,
-    theta0,
-    dtheta0,
+    dynamics: FingerDynamics,
+    choice: _fid.FidelityChoice,
+    t_span: tuple[float, float],
+    theta0: np.ndarray,
+    dtheta0: np.ndarray,
     *,
-    t_eval,
-    method,
-    rtol,
-    atol,
-    max_steps,
-    compiled=True,
-    hinge="free",
-    **options,
+    t_eval: ArrayLike | None,
+    method: str,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+    compiled: bool = True,
+    hinge: str = "free",
+    **options: Any,
 ) -> DynamicsResult:
     t0, t1 = float(t_span[0]), float(t_span[1])
     n = dynamics.n
@@ -665,7 +727,7 @@ def _run_model(
     sub = dynamics.truncated(ns) if ns < n else dynamics
     bps = dynamics.breakpoints(t0, t1)
     model = choice.model
-    extra: dict = {}
+    extra: dict[str, Any] = {}
     if model == "quasi_static":
         tt = np.linspace(t0, t1, 101) if t_eval is None else np.asarray(t_eval, dtype=float)
         th = np.zeros((tt.size, ns))
@@ -685,14 +747,14 @@ def _run_model(
                 break
             th[i] = res.theta
             prev = res
-        dth = np.gradient(th, tt, axis=0) if tt.size > 1 else np.zeros_like(th)
+        dth = np.asarray(np.gradient(th, tt, axis=0)) if tt.size > 1 else np.zeros_like(th)
         ode = OdeResult(tt, th, ok, 0 if ok else -1, msg, nit=nit)
         used = "statics"
         y_theta, y_dtheta = th, dth
     elif model == "first_order":
         c = sub.chain.damping
 
-        def fun(t, y):
+        def fun(t: float, y: np.ndarray) -> np.ndarray:
             return sub.applied_force(t, y)[0]
 
         # free hinges beyond the last loaded link (k = c = 0, nothing acts on them: 0 = 0) keep
@@ -710,7 +772,7 @@ def _run_model(
                 (t0, t1),
                 theta0[:ns],
                 mass,
-                t_eval,
+                np.asarray(t_eval, dtype=float),
                 bps,
                 rtol=rtol,
                 atol=atol,
@@ -774,7 +836,7 @@ def _run_model(
                 (t0, t1),
                 theta0,
                 dtheta0,
-                t_eval,
+                np.asarray(t_eval, dtype=float),
                 bps,
                 rtol=rtol,
                 atol=atol,

@@ -13,9 +13,11 @@ ends, restarts at input breakpoints), compiled with numba for
 - ``MODEL_FIRST_ORDER``: C theta' = F(t, theta) (inertia dropped; zero entries of B algebraic,
   made consistent at each segment start).
 
-F and dF/d theta are :func:`.jit_first_order._force` (the loads through :mod:`.kernels`, the one
-place the load equations are written), on the scene packed by
-:func:`.jit_first_order.compile_scene`.
+F and dF/d theta are :func:`applied_force` (the loads through :mod:`.kernels`, the one place the
+load equations are written), on the scene packed by :func:`.jit_first_order.compile_scene`.
+:func:`integrate_first_order` and :func:`integrate_full` are the offline entry points
+(:func:`.integrate.simulate`); :func:`run_samples` steps sample after sample AND reads each one
+out (angles, fingertip, contact force, residual) for the estimator and the replay.
 
 *Held joints* (``held``): joints whose angle the model holds fixed, theta'_j = theta''_j = 0 (their
 equation is dropped, the rest of the chain still carries their links' inertia).  The full model
@@ -23,8 +25,8 @@ holds the free hinges beyond every load (k = c = 0: eq. 19's last joint), the k,
 inertia-free models and the statics take (docs/frem-dynamics.md, "the free tip joint"); ``hinge=
 "free"`` keeps the paper-literal free hinge instead.
 
-:func:`integrate_full` is the offline entry point; :func:`step_flat` is one sample interval for the
-per-sample steppers of :mod:`.stepping` (the same compiled driver, its step size carried over).
+:func:`step_flat` is one sample interval for the per-sample steppers of :mod:`.stepping` (the same
+compiled driver, its step size carried over).
 """
 
 # The numba kernels take positional, unannotated arrays (numba types them at the call):
@@ -97,9 +99,9 @@ def applied_force(
     ku,
 ):
     """F = tau_m e_1 + sum_g s_g Q_g - K theta + penalty contacts (eqs. 21, 24, 27) and, if
-    ``tangent``, dF/dtheta ((0, 0) otherwise): :func:`.jit_first_order._force` evaluated in one
-    pass of the kernels' load terms (:func:`.kernels.load_eval`, :func:`.kernels.contact_eval`),
-    without the dense tangent when it is not wanted (the Newton iterations).
+    ``tangent``, dF/dtheta ((0, 0) otherwise), as FingerDynamics.applied_force, in one pass of
+    the kernels' load terms (:func:`.kernels.load_eval`, :func:`.kernels.contact_eval`), without
+    the dense tangent when it is not wanted (the Newton iterations).
     """
     n = theta.size
     phi = np.empty(n)

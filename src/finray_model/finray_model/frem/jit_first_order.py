@@ -19,6 +19,7 @@ import numpy as np
 from . import kernels as _k
 from . import loads as _loads
 from .compiled import compiled
+from .dynamics import FingerDynamics
 from .signals import Constant, Ramp, Samples, Step
 
 __all__ = ["MAX_JOINTS", "MESSAGES", "CompiledScene", "compile_scene"]
@@ -38,7 +39,7 @@ MESSAGES = {
 }
 
 
-def _knots(sig) -> tuple[np.ndarray, np.ndarray] | None:
+def _knots(sig: object) -> tuple[np.ndarray, np.ndarray] | None:
     """Piecewise-linear knots (t, u) of a signal; duplicate times encode jumps.  None: not
     representable."""
     if type(sig) is Constant:
@@ -65,20 +66,20 @@ class CompiledScene:
 
     def __init__(
         self,
-        lengths,
-        base_offset,
-        k,
-        motor,
-        tables,
-        group_start,
-        group_sig,
-        crows,
-        crow_sig,
-        kpen,
-        sig_start,
-        sig_end,
-        kt,
-        ku,
+        lengths: np.ndarray,
+        base_offset: float,
+        k: np.ndarray,
+        motor: int,
+        tables: np.ndarray,
+        group_start: np.ndarray,
+        group_sig: np.ndarray,
+        crows: np.ndarray,
+        crow_sig: np.ndarray,
+        kpen: np.ndarray,
+        sig_start: np.ndarray,
+        sig_end: np.ndarray,
+        kt: np.ndarray,
+        ku: np.ndarray,
     ) -> None:
         self.args = (
             lengths,
@@ -101,7 +102,7 @@ class CompiledScene:
 MAX_JOINTS = 64
 
 
-def compile_scene(dyn) -> CompiledScene | None:
+def compile_scene(dyn: FingerDynamics) -> CompiledScene | None:
     """Pack ``dyn`` (a FingerDynamics) for :func:`integrate_first_order`, or None if not
     representable."""
     if dyn.n > MAX_JOINTS:
@@ -112,11 +113,11 @@ def compile_scene(dyn) -> CompiledScene | None:
     return result
 
 
-def _compile(dyn) -> CompiledScene | None:
-    signals: list = []
+def _compile(dyn: FingerDynamics) -> CompiledScene | None:
+    signals: list[tuple[np.ndarray, np.ndarray]] = []
     index: dict[int, int] = {}
 
-    def sig_id(sig) -> int | None:
+    def sig_id(sig: object) -> int | None:
         if id(sig) not in index:
             kn = _knots(sig)
             if kn is None:
@@ -130,7 +131,9 @@ def _compile(dyn) -> CompiledScene | None:
         return None
     groups: dict[int, list[np.ndarray]] = {}
     crows, crow_sig, kpen = [], [], []
-    for load, sig in zip(dyn.loads, dyn.load_signals, strict=False):
+    load_signals = dyn.load_signals
+    assert load_signals is not None  # FingerDynamics fills them in
+    for load, sig in zip(dyn.loads, load_signals, strict=False):
         s = sig_id(sig)
         if s is None:
             return None
@@ -174,12 +177,12 @@ def _compile(dyn) -> CompiledScene | None:
 
 # ====================================================================== signals, compiled
 @compiled
-def _pwl(t, kt, ku, a, b):
+def _pwl(t: float, kt: np.ndarray, ku: np.ndarray, a: int, b: int) -> float:
     """Piecewise-linear interpolation of knots kt[a:b], ku[a:b] (duplicate times: a jump)."""
     if b - a == 1 or t <= kt[a]:
-        return ku[a]
+        return float(ku[a])
     if t >= kt[b - 1]:
-        return ku[b - 1]
+        return float(ku[b - 1])
     lo = a
     hi = b - 1
     while hi - lo > 1:
@@ -191,5 +194,5 @@ def _pwl(t, kt, ku, a, b):
     t0 = kt[lo]
     t1 = kt[hi]
     if t1 <= t0:
-        return ku[hi]
-    return ku[lo] + (ku[hi] - ku[lo]) * (t - t0) / (t1 - t0)
+        return float(ku[hi])
+    return float(ku[lo] + (ku[hi] - ku[lo]) * (t - t0) / (t1 - t0))
