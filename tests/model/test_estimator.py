@@ -387,10 +387,11 @@ def test_sensorless_batch_equals_update_one_by_one(scene, kwargs):
 
 
 def test_sensorless_batch_refuses_dynamic_fidelities_and_ragged_input(scene):
-    with pytest.raises(FremError, match="quasi-static"):
-        Estimator.from_scene(scene, EstimatorConfig(fidelity="first_order")).sensorless_batch(
-            [0], [0], [0.1]
-        )
+    python_readout = DynamicsConfig(compiled_readout=False)
+    with pytest.raises(FremError, match="compiled read-out"):
+        Estimator.from_scene(
+            scene, EstimatorConfig(fidelity="first_order", dynamics=python_readout)
+        ).sensorless_batch([0], [0], [0.1])
     with pytest.raises(FremError, match="one entry per sample"):
         Estimator.from_scene(scene).sensorless_batch([0, 1], [0], [0.1, 0.2])
 
@@ -510,3 +511,79 @@ def test_config_solver_comes_from_the_scene_unless_given(scene):
     with pytest.raises(FrozenInstanceError):
         config.mode = "fused"
     assert replace(config, mode="fused").mode == "fused" and config.mode == "auto"
+
+
+def _dynamic_inputs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """1 kHz stamps with a gap (a restart), a torque closing and opening the load cell's contact,
+    a non-finite torque and a DAQ fault."""
+    count = 1200
+    t = np.arange(count) / 1000.0
+    tau = 0.25 + 0.25 * np.sin(2 * np.pi * 1.5 * t - np.pi / 2)
+    stamps = np.round(t * 1e9).astype(np.int64)
+    stamps[700:] += 300_000_000  # > max_gap: restart from the quasi-static equilibrium
+    tau[400] = np.nan
+    status = np.zeros(count, dtype=np.int64)
+    status[500] = 16
+    return stamps, tau, status
+
+
+def _fields(e: Estimate) -> dict:
+    return {k: v for k, v in vars(e).items() if k != "solve_time"}
+
+
+@pytest.mark.parametrize("fidelity", ["first_order", "full_dynamics"])
+def test_compiled_dynamic_read_out_equals_the_python_read_out(scene, fidelity):
+    """update()'s compiled step + read-out (one kernel per sample) gives every field of the
+    Python read-out of the same compiled step (SolveState, Chain.fingertip, contact points)."""
+    stamps, tau, status = _dynamic_inputs()
+    runs = []
+    for readout in (False, True):
+        cfg = EstimatorConfig(
+            fidelity=fidelity,
+            uncertainty=False,
+            dynamics=DynamicsConfig(compiled_readout=readout),
+        )
+        est = Estimator.from_scene(scene, cfg)
+        runs.append(
+            [
+                est.update(Sample(int(s), i, float(q), None, 1.0 + 0.001 * i, int(st)))
+                for i, (s, q, st) in enumerate(zip(stamps, tau, status, strict=True))
+            ]
+        )
+    contact = 0
+    for old, new in zip(*runs, strict=True):
+        a, b = _fields(old), _fields(new)
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
+        contact += new.in_contact
+    assert 0 < contact < len(runs[1])  # the contact closed and opened
+    assert not runs[1][400].converged and not runs[1][500].valid and runs[1][501].valid
+    assert "started" in runs[1][700].message and runs[1][701].converged
+
+
+@pytest.mark.parametrize("fidelity", ["first_order", "full_dynamics"])
+def test_dynamic_sensorless_batch_equals_update_one_by_one(scene, fidelity):
+    stamps, tau, status = _dynamic_inputs()
+    cfg = EstimatorConfig(fidelity=fidelity, uncertainty=False)
+    one = Estimator.from_scene(scene, cfg)
+    ests = [
+        one.update(Sample(int(s), i, float(q), status=int(st)))
+        for i, (s, q, st) in enumerate(zip(stamps, tau, status, strict=True))
+    ]
+    batch = Estimator.from_scene(scene, cfg).sensorless_batch(
+        stamps, np.arange(stamps.size), tau, status, timing_samples=17
+    )
+    np.testing.assert_array_equal(batch.theta, [e.joint_angles for e in ests])
+    np.testing.assert_array_equal(batch.contact_force, [e.contact_force for e in ests])
+    np.testing.assert_array_equal(batch.converged, [e.converged for e in ests])
+    np.testing.assert_array_equal(batch.valid, [e.valid for e in ests])
+    np.testing.assert_array_equal(batch.in_contact, [e.in_contact for e in ests])
+    np.testing.assert_array_equal(batch.iterations, [e.iterations for e in ests])
+    np.testing.assert_array_equal(batch.residual_norm, [e.residual_norm for e in ests])
+    np.testing.assert_array_equal(
+        np.isnan(batch.contact_force_sigma), np.isnan([e.contact_force_sigma for e in ests])
+    )
+    links = np.array([e.contact_link for e in ests])
+    np.testing.assert_array_equal(batch.contact_index >= 0, links > 0)
+    assert int(np.isfinite(batch.solve_time).sum()) == 17

@@ -161,3 +161,62 @@ def test_penalty_read_out_is_the_scenes():
             expected = scene.contact_forces(state.theta)
             np.testing.assert_allclose(stepper.contact_forces(state), expected, rtol=1e-12)
         assert forces[0] == 0.0 and forces[2] > 10.0
+
+
+@pytest.mark.parametrize("fidelity", ["first_order", "full_dynamics"])
+def test_compiled_read_out_is_the_stepped_state_read_independently(fidelity):
+    """Stepper.run (one compiled call: step + read-out) gives the states of Stepper.step, and its
+    read-out is the chain's own fingertip (eq. 3), the scene's penalty forces and the balance
+    max |tau e_1 + Q - K theta| of FingerDynamics.applied_force."""
+    plane = L.PlaneContact(5, 0.005, (0.047, 0.002), (0.0, -1.0))
+    scene = FingerDynamics(Chain.paper(), loads=[L.PenaltyContact(plane, 1e5)])
+    torque = 0.25 + 0.25 * np.sin(2 * np.pi * 4 * TIMES - np.pi / 2)  # closes the contact
+    stepper = S.make_stepper(scene, fidelity)
+    assert isinstance(stepper, (S.FirstOrderStepper, S.FullDynamicsStepper))
+    state = stepper.start(0.0, torque[0])
+    stepper.load(state)
+    rows = np.full((TIMES.size - 1, stepper.row_width), np.nan)
+    assert stepper.run(np.diff(TIMES), torque[1:], rows) == TIMES.size - 1
+    n = scene.n
+    touched = 0
+    for i in range(1, TIMES.size):
+        # run() integrates each interval over [0, dt] (the estimator's local times): so here
+        state = stepper.step(state, 0.0, TIMES[i] - TIMES[i - 1], torque[i])
+        row = rows[i - 1]
+        np.testing.assert_array_equal(row[:n], state.theta)  # the same kernel, the same numbers
+        tip = scene.chain.fingertip(state.theta)[0]
+        np.testing.assert_allclose(row[n + jd.ROW_TIP_X : n + jd.ROW_TIP_Y + 1], tip, atol=1e-15)
+        lam = scene.contact_forces(state.theta)[0]
+        assert row[n + jd.ROW_MAGNITUDE] == pytest.approx(lam, rel=1e-12, abs=1e-12)
+        force = row[n + jd.ROW_FORCE_X : n + jd.ROW_FORCE_Y + 1]
+        np.testing.assert_allclose(force, [0.0, -lam], atol=1e-12)  # along the plane's normal
+        if lam > 0:
+            touched += 1
+            assert row[n + jd.ROW_LINK] == 5 and row[n + jd.ROW_OFFSET] == pytest.approx(0.005)
+            point = scene.chain.point_on_link(state.theta, 5, 0.005)
+            np.testing.assert_allclose(row[n + jd.ROW_POINT_X : n + jd.ROW_POINT_Y + 1], point)
+        else:
+            assert row[n + jd.ROW_LINK] == 0 and np.isnan(row[n + jd.ROW_POINT_X])
+        balance = FingerDynamics(
+            scene.chain, loads=[L.MotorTorque(float(torque[i])), *scene.loads]
+        ).applied_force(0.0, state.theta)[0]
+        assert row[n + jd.ROW_RESIDUAL] == pytest.approx(np.abs(balance).max(), rel=1e-9)
+        assert row[n + jd.ROW_STATUS] == jd.OK and row[n + jd.ROW_NSTEPS] == state.nsteps
+    assert 0 < touched < TIMES.size - 1  # open, then closed
+
+
+def test_read_out_of_a_restart_uses_its_own_torque():
+    """The residual of a state made by ``start`` (a restart) is that of its own motor torque, not
+    of the last interval's: at the equilibrium of a free finger it vanishes."""
+    scene = FingerDynamics(Chain.paper(), loads=[L.FixedForce(3, 0.004, (0.0, 0.5))])
+    for fidelity in ("first_order", "full_dynamics"):
+        stepper = S.make_stepper(scene, fidelity)
+        assert isinstance(stepper, (S.FirstOrderStepper, S.FullDynamicsStepper))
+        state = stepper.start(0.0, 0.1)
+        for _ in range(3):  # intervals ending at 0.1 N m
+            state = stepper.step(state, 0.0, 1e-3, 0.1)
+        restart = stepper.start(0.0, 0.4)  # the equilibrium at 0.4 N m
+        assert stepper.readout(restart)[2] < 1e-9
+        row = np.zeros(stepper.row_width)
+        stepper.read(restart, row)
+        assert row[scene.n + jd.ROW_RESIDUAL] < 1e-9
