@@ -73,6 +73,14 @@ class DynamicModel:
     Options: :class:`~.config.DynamicsConfig`.
     """
 
+    # the state (reset() sets them): angles, rates, stamp [ns] and torque of the last sample
+    theta: np.ndarray | None
+    dtheta: np.ndarray | None
+    t_ns: int | None
+    tau: float
+    #: the equilibrium of a (re)start at the last sample (None: the sample was stepped)
+    restarted: EquilibriumResult | None
+
     def __init__(
         self,
         chain: Chain,
@@ -190,11 +198,11 @@ class DynamicModel:
         )
 
     def reset(self) -> None:
-        self.theta: np.ndarray | None = None
-        self.dtheta: np.ndarray | None = None
-        self.t_ns: int | None = None
+        self.theta = None
+        self.dtheta = None
+        self.t_ns = None
         self.tau = 0.0
-        self.restarted: EquilibriumResult | None = None
+        self.restarted = None
         self._step_state = None
 
     def _restart(self, sample: Sample, tau: float) -> tuple[bool, str, int]:

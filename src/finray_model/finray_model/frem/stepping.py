@@ -275,6 +275,7 @@ class _Integrated(Stepper):
 
     _fp: np.ndarray
     _ip: np.ndarray
+    _y: np.ndarray  # the state run() continues from (the integrated system)
     _bdiag: np.ndarray
     _atol: np.ndarray
     _out: np.ndarray
