@@ -749,9 +749,10 @@ class Estimator:
         t0: float,
         message: str,
     ) -> Estimate:
-        """A sensorless quasi-static Estimate (compiled or Python path) with its residuals."""
+        """A sensorless Estimate of this estimator's fidelity (the compiled or Python static
+        path, the dynamic models' compiled read-out) with its residuals."""
         lc = float(sample.load_cell_force)
-        load_res = math.hypot(force[0], force[1]) - lc if not math.isnan(lc) else math.nan
+        load_res = math.hypot(force[0], force[1]) - lc if math.isfinite(lc) else math.nan
         return Estimate(
             int(sample.stamp_ns),
             int(sample.seq),
@@ -842,20 +843,11 @@ class Estimator:
         """The Estimate of a compiled read-out row (:meth:`.dynamic.DynamicModel.step_row`): the
         fields of :meth:`_estimate`, the arrays views of the row."""
         n = self._n
-        (_, _, fx, fy, mag, link, offset, _, _, residual, _, nsteps, c) = row[n:].tolist()
+        (_, _, _, _, mag, link, offset, _, _, residual, _, nsteps, c) = row[n:].tolist()
         self._contact_index = int(c) if mag > 0 else -1
-        lc = float(sample.load_cell_force)
-        tracked = sample.tracked
-        return Estimate(
-            int(sample.stamp_ns),
-            int(sample.seq),
-            self.scene_name,
-            self.fidelity,
-            "sensorless",
-            n,
-            self.layout,
+        return self._sensorless(
+            sample,
             row[:n],
-            float(sample.motor_torque),
             row[n + _jd.ROW_FORCE_X : n + _jd.ROW_FORCE_Y + 1],
             self._row_sigma,
             int(link),
@@ -864,13 +856,9 @@ class Estimator:
             row[n + _jd.ROW_TIP_X : n + _jd.ROW_TIP_Y + 1],
             mag > 0,
             True,
-            True,
             residual,
             int(nsteps),
-            time.perf_counter() - t0,
-            math.hypot(fx, fy) - lc if math.isfinite(lc) else math.nan,
-            math.nan if tracked is None else tracker_rms(row[:n], tracked, n),
-            self.config.frame_id,
+            t0,
             "converged",
         )
 

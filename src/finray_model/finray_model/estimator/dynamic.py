@@ -165,8 +165,9 @@ class DynamicModel:
         self.restarted = None
         self._dts[0] = (int(sample.stamp_ns) - self.t_ns) * 1e-9
         self._taus[0] = tau
-        row = np.empty(self.row_width)
-        if self._run.run(self._dts, self._taus, row.reshape(1, -1)):
+        rows = np.empty((1, self.row_width))
+        row: np.ndarray = rows[0]
+        if self._run.run(self._dts, self._taus, rows):
             self.t_ns, self.tau = int(sample.stamp_ns), tau
         else:
             self.reset()

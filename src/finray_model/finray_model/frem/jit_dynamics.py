@@ -49,6 +49,7 @@ from .oderesult import OdeResult
 __all__ = [
     "MODEL_FIRST_ORDER",
     "MODEL_FULL",
+    "ST_THETA",
     "FullScene",
     "compile_full",
     "held_joints",
@@ -1060,6 +1061,11 @@ def readout(fp, ip, theta, tau):
 ROW_EXTRA = 13
 
 
+#: layout of a run state (:func:`run_samples`): [rtol, Newton tolerance, step to try, Newton rate,
+#: motor torque], then the N angles from ST_THETA, then the integrated system's state
+ST_THETA = 5
+
+
 def pack_readout(
     lengths: np.ndarray,
     base_offset: float,
@@ -1067,21 +1073,30 @@ def pack_readout(
     distal_stiffness: np.ndarray,
     distal_rate: np.ndarray,
     distal_zero: np.ndarray,
+    bdiag: np.ndarray,
+    atol: np.ndarray,
 ) -> np.ndarray:
-    """The read-out parameters of :func:`run_samples`: the whole chain's geometry (the fingertip)
-    and the closed form of the joints the model does not integrate (first-order: the unloaded
-    distal ones, theta_j e^{-rate_j t}, 0 where ``distal_zero``; their stiffness for the
-    residual).  Layout [N, integrated joints, base offset, lengths, k, rate, zero]."""
+    """The constants of :func:`run_samples` besides the scene: the whole chain's geometry (the
+    fingertip), the closed form of the joints the model does not integrate (first-order: the
+    unloaded distal ones, theta_j e^{-rate_j t}, 0 where ``distal_zero``; their stiffness for
+    the residual) and the integrated system's B diagonal and absolute tolerances.  Layout
+    [N, integrated joints, base offset, state size, lengths, k, rate, zero, bdiag, atol]."""
     n = int(lengths.size)
     nd = n - int(integrated)
+    ny = int(np.asarray(bdiag).size)
     parts = [
-        np.array([n, integrated, base_offset], dtype=float),
+        np.array([n, integrated, base_offset, ny], dtype=float),
         np.asarray(lengths, dtype=float),
         np.asarray(distal_stiffness, dtype=float).reshape(nd),
         np.asarray(distal_rate, dtype=float).reshape(nd),
         np.asarray(distal_zero, dtype=float).reshape(nd),
+        np.asarray(bdiag, dtype=float).reshape(ny),
+        np.asarray(atol, dtype=float).reshape(ny),
     ]
     return np.ascontiguousarray(np.concatenate(parts))
+
+
+_RP = 4  # header of pack_readout's layout
 
 
 @compiled
@@ -1092,8 +1107,8 @@ def _read_row(scene, rp, theta, tau, row):
     chain (the integrated joints' F and the distal joints' k theta)."""
     n = int(rp[0])
     ns = int(rp[1])
-    lengths = rp[3 : 3 + n]
-    kd = rp[3 + n : 3 + 2 * n - ns]
+    lengths = rp[_RP : _RP + n]
+    kd = rp[_RP + n : _RP + 2 * n - ns]
     x = rp[2]
     y = 0.0
     phi = 0.0
@@ -1156,24 +1171,31 @@ def decay(theta, first, rate, zero, dt):
 
 
 @compiled
-def run_samples(model, fp, ip, rp, y, theta, bdiag, atol, ctl, dts, taus, rows):
+def run_samples(model, fp, ip, rp, st, dts, taus, rows):
     """Step sample after sample and read each one out: one compiled call per sample (S = 1, the
     live node) or per run of samples (the replay's batch pass).
 
-    State: ``y`` (the integrated system: first-order theta_1..ns, full model [theta, theta']),
-    ``theta`` (the whole chain's angles), ``ctl`` = [rtol, Newton tolerance, step to try, Newton
-    rate, motor torque]; all updated in place.  Interval i lasts ``dts[i]`` seconds and ends at
-    the torque ``taus[i]``; ``rows[i]`` (N + ROW_EXTRA) receives its read-out (:func:`_read_row`,
-    then status and integrator steps).  Stops at the first failed interval (its row has the
-    status, the state is that before it); returns the number of intervals done.
+    ``rp``: the constants of :func:`pack_readout`.  ``st``: the run state, updated in place:
+    [rtol, Newton tolerance, step to try, Newton rate, motor torque] (:data:`ST_THETA` values),
+    the whole chain's N angles, the integrated system's state (first-order theta_1..ns, full
+    model [theta, theta']).  Interval i lasts ``dts[i]`` seconds and ends at the torque
+    ``taus[i]``; ``rows[i]`` (N + ROW_EXTRA) receives its read-out (:func:`_read_row`, then status
+    and integrator steps).  Stops at the first failed interval (its row has the status, the state
+    is that before it); returns the number of intervals done.
     """
     scene, body, damping, keep = _unpack(fp, ip)
     n = int(rp[0])
     ns = int(rp[1])
+    ny = int(rp[3])
     nd = n - ns
-    rate = rp[3 + 2 * n - ns : 3 + 2 * n - ns + nd]
-    zero = rp[3 + 2 * n - ns + nd : 3 + 2 * n - ns + 2 * nd]
-    ny = y.size
+    o = _RP + 2 * n - ns
+    rate = rp[o : o + nd]
+    zero = rp[o + nd : o + 2 * nd]
+    bdiag = rp[o + 2 * nd : o + 2 * nd + ny]
+    atol = rp[o + 2 * nd + ny : o + 2 * nd + 2 * ny]
+    ctl = st[:ST_THETA]
+    theta = st[ST_THETA : ST_THETA + n]
+    y = st[ST_THETA + n : ST_THETA + n + ny]
     ynew = np.empty(ny)
     for i in range(dts.size):
         dt = dts[i]
@@ -1263,20 +1285,17 @@ def warmup() -> None:
         (MODEL_FIRST_ORDER, np.zeros(2), (_NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_))),
     ):
         fp, ip = pack_flat(fs.scene, *scene_body)
-        rp = pack_readout(fs.scene[0], 0.0, 2, np.zeros(0), np.zeros(0), np.zeros(0))
-        rows = np.zeros((1, 2 + ROW_EXTRA))
-        run_samples(
-            model,
-            fp,
-            ip,
-            rp,
-            y,
-            np.zeros(2),
+        rp = pack_readout(
+            fs.scene[0],
+            0.0,
+            2,
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0),
             np.ones(y.size),
             np.full(y.size, 1e-8),
-            np.array([1e-4, newton_tol(1e-4), 0.0, 1.0, 0.0]),
-            np.full(1, 1e-3),
-            np.full(1, 0.01),
-            rows,
         )
+        st = np.concatenate(([1e-4, newton_tol(1e-4), 0.0, 1.0, 0.0], np.zeros(2), y))
+        rows = np.zeros((1, 2 + ROW_EXTRA))
+        run_samples(model, fp, ip, rp, st, np.full(1, 1e-3), np.full(1, 0.01), rows)
         read_row(fp, ip, rp, np.zeros(2), 0.0, rows[0])

@@ -329,11 +329,7 @@ class _Integrated(Stepper):
                 self._fp,
                 self._ip,
                 self._rp,
-                self._y,
-                self._theta,
-                self._bdiag,
-                self._atol,
-                self._ctl,
+                self._st,
                 dts,
                 taus,
                 rows,
@@ -367,9 +363,15 @@ class _Integrated(Stepper):
         self, integrated: int, kd: np.ndarray, rate: np.ndarray, zero: np.ndarray
     ) -> None:
         ch = self.dynamics.chain
-        self._rp = _jd.pack_readout(ch.lengths, float(ch.base_offset), integrated, kd, rate, zero)
-        self._theta = np.zeros(self.n)
-        self._ctl = np.array([self.rtol, self._newton_tol, 0.0, 1.0, 0.0])
+        self._rp = _jd.pack_readout(
+            ch.lengths, float(ch.base_offset), integrated, kd, rate, zero, self._bdiag, self._atol
+        )
+        # the run state in one array (one argument per call): control, angles, integrated state
+        self._st = np.zeros(_jd.ST_THETA + self.n + self._bdiag.size)
+        self._st[: _jd.ST_THETA] = [self.rtol, self._newton_tol, 0.0, 1.0, 0.0]
+        self._ctl = self._st[: _jd.ST_THETA]
+        self._theta = self._st[_jd.ST_THETA : _jd.ST_THETA + self.n]
+        self._y = self._st[_jd.ST_THETA + self.n :]
 
     def _distal_torque(self, theta: np.ndarray) -> float:
         """max |k_j theta_j| over the joints the packed scene leaves out (first-order: distal)."""
@@ -450,7 +452,6 @@ class FirstOrderStepper(_Integrated):
         self._zero = np.ascontiguousarray((cd == 0) & (kd > 0))
         self._kd = [float(v) for v in kd]
         self._init_run(self.ns, kd, self._rate, self._zero)
-        self._y = np.zeros(self.ns)
 
     def _pack_state(self, state: StepState) -> np.ndarray:
         return state.theta[: self.ns]
@@ -506,7 +507,6 @@ class FullDynamicsStepper(_Integrated):
         )
         self._bdiag = np.ones(2 * n)
         self._atol = np.concatenate((np.full(n, self.atol), np.full(n, self.rate_atol)))
-        self._y = np.zeros(2 * n)
         self._init_run(n, np.zeros(0), np.zeros(0), np.zeros(0))
         self._ystep = np.zeros(2 * n)
 
