@@ -787,7 +787,8 @@ class Estimator:
         return tip
 
     def _tracker_rms(self, sample: Sample, theta: np.ndarray) -> float:
-        return tracker_rms(theta, sample.tracked, self._n)
+        tracked = sample.tracked
+        return math.nan if tracked is None else tracker_rms(theta, tracked, self._n)
 
     def _estimate(
         self, sample: Sample, st: SolveState, source: str, fidelity: str, t0: float

@@ -159,11 +159,13 @@ class DynamicModel:
         read-out).  A failed step resets the state; its row has the status (``ROW_STATUS`` not
         ``jit_dynamics.OK``), :meth:`failed_state` its SolveState.
         """
-        if self._run is None or not self.continues(sample.stamp_ns):
+        if self._run is None or self.t_ns is None:
             return None
-        assert self.t_ns is not None  # continues() checked it
+        dt_ns = int(sample.stamp_ns) - self.t_ns
+        if not 0 < dt_ns <= self.max_gap_ns:  # a (re)start: step()
+            return None
         self.restarted = None
-        self._dts[0] = (int(sample.stamp_ns) - self.t_ns) * 1e-9
+        self._dts[0] = dt_ns * 1e-9
         self._taus[0] = tau
         rows = np.empty((1, self.row_width))
         row: np.ndarray = rows[0]
