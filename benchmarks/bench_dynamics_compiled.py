@@ -174,11 +174,11 @@ def per_sample(quick: bool) -> list[str]:
             width = stepper.row_width
             out = np.empty((count, width))
             dts = np.diff(t)
-            for mode in ("one sample per call", "the run in one call"):
+            for mode in ("one sample per call", "the run in one call; wall: mean"):
                 stepper.load(stepper.start(0.0, float(tau[0])))
                 stepper.run(dts[:1], tau[1:2], out[:1])  # warm-up
                 c0 = time.process_time()
-                if mode == "the run in one call":
+                if mode.startswith("the run in one call"):
                     w0 = time.perf_counter()
                     done = stepper.run(dts[1:], tau[2:], out[1:])
                     wall = [(time.perf_counter() - w0) / max(done, 1)]

@@ -60,6 +60,22 @@ SETTINGS: dict[str, dict[str, Any]] = {
 }
 
 
+FINDINGS = (
+    "Why the full-dynamics pass is slow at the defaults: the recorded (and the synthetic) motor "
+    "torque carries the current sensor's noise (a few mN m from sample to sample), and each "
+    "sample's torque kink excites the full model's contact mode (the links' inertia on the "
+    "1e5 N/m load-cell spring: linearised in contact at 0.4 N m, an oscillation of period "
+    "3.2 ms and damping ratio 0.53, beside overdamped modes up to 5e5 1/s).  Resolving its "
+    "micro-radian response to atol 1e-9 rad (rates 1e-6 rad/s) takes 17-22 integrator "
+    "steps per sample at about 20 us a step; with the input smooth (the per-sample benchmark's "
+    "sine) it is one step.  At rtol 1e-4, atol 1e-6 rad the same pass takes 1.4-1.9 steps and "
+    "the estimates move by micro-radians and milli-newtons (last two columns), far below the "
+    "tracker's 5e-3 rad and the load cell's scatter.  'before' and 'new' give the same "
+    "estimates (the same compiled step); the compiled read-out and the batch pass remove the "
+    "per-sample Python read-out, which is what the first-order pass shows."
+)
+
+
 def _f(x: float) -> str:
     return f"{x:.3g}"
 
@@ -121,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         "| bag | data [s] | DAQ samples | dynamic models | quasi-static pass | first-order pass "
         "| full-dynamics pass | full dynamics: steps / sample | analysis wall [s] | "
         "real-time factor (wall) | analysis CPU [s] | real-time factor (CPU) | "
-        "full dynamics: max |d theta| vs new [rad] | max |d force| vs new [N] |",
+        "full dynamics: largest angle deviation from the defaults [rad] | largest force "
+        "deviation [N] |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for bag in opts.bag:
@@ -155,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
             "Target >= 10x real time.",
             "",
             *rows,
+            "",
+            FINDINGS,
             "",
         ]
     )
