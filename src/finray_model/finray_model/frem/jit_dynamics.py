@@ -111,6 +111,9 @@ def applied_force(
     o = np.empty((n + 1, 2))
     _k.kinematics(lengths, b0, theta, phi, cs, sn, o)
     F = np.empty(n)
+    # -K theta with K diagonal (the joint springs, eq. 19).  A coupled stiffness matrix would
+    # enter here and in dF below (packed by pack_flat; the first-order stepper's closed-form
+    # distal joints, decay() and _read_row's k_j theta_j, assume a diagonal K too).
     for j in range(n):
         F[j] = -k[j] * theta[j]
     dF = np.zeros((n, n)) if tangent else np.zeros((0, 0))
