@@ -13,9 +13,11 @@ ends, restarts at input breakpoints), compiled with numba for
 - ``MODEL_FIRST_ORDER``: C theta' = F(t, theta) (inertia dropped; zero entries of B algebraic,
   made consistent at each segment start).
 
-F and dF/d theta are :func:`.jit_first_order._force` (the loads through :mod:`.kernels`, the one
-place the load equations are written), on the scene packed by
-:func:`.jit_first_order.compile_scene`.
+F and dF/d theta are :func:`applied_force` (the loads through :mod:`.kernels`, the one place the
+load equations are written), on the scene packed by :func:`.jit_first_order.compile_scene`.
+:func:`integrate_first_order` and :func:`integrate_full` are the offline entry points
+(:func:`.integrate.simulate`); :func:`run_samples` steps sample after sample AND reads each one
+out (angles, fingertip, contact force, residual) for the estimator and the replay.
 
 *Held joints* (``held``): joints whose angle the model holds fixed, theta'_j = theta''_j = 0 (their
 equation is dropped, the rest of the chain still carries their links' inertia).  The full model
@@ -23,8 +25,8 @@ holds the free hinges beyond every load (k = c = 0: eq. 19's last joint), the k,
 inertia-free models and the statics take (docs/frem-dynamics.md, "the free tip joint"); ``hinge=
 "free"`` keeps the paper-literal free hinge instead.
 
-:func:`integrate_full` is the offline entry point; :func:`step_flat` is one sample interval for the
-per-sample steppers of :mod:`.stepping` (the same compiled driver, its step size carried over).
+:func:`step_flat` is one sample interval for the per-sample steppers of :mod:`.stepping` (the same
+compiled driver, its step size carried over).
 """
 
 # The numba kernels take positional, unannotated arrays (numba types them at the call):
@@ -47,13 +49,18 @@ from .oderesult import OdeResult
 __all__ = [
     "MODEL_FIRST_ORDER",
     "MODEL_FULL",
+    "ST_THETA",
     "FullScene",
     "compile_full",
     "held_joints",
+    "integrate_first_order",
     "integrate_full",
     "newton_tol",
     "pack_flat",
+    "pack_readout",
+    "read_row",
     "readout",
+    "run_samples",
     "step_flat",
     "warmup",
 ]
@@ -93,9 +100,9 @@ def applied_force(
     ku,
 ):
     """F = tau_m e_1 + sum_g s_g Q_g - K theta + penalty contacts (eqs. 21, 24, 27) and, if
-    ``tangent``, dF/dtheta ((0, 0) otherwise): :func:`.jit_first_order._force` evaluated in one
-    pass of the kernels' load terms (:func:`.kernels.load_eval`, :func:`.kernels.contact_eval`),
-    without the dense tangent when it is not wanted (the Newton iterations).
+    ``tangent``, dF/dtheta ((0, 0) otherwise), as FingerDynamics.applied_force, in one pass of
+    the kernels' load terms (:func:`.kernels.load_eval`, :func:`.kernels.contact_eval`), without
+    the dense tangent when it is not wanted (the Newton iterations).
     """
     n = theta.size
     phi = np.empty(n)
@@ -104,6 +111,9 @@ def applied_force(
     o = np.empty((n + 1, 2))
     _k.kinematics(lengths, b0, theta, phi, cs, sn, o)
     F = np.empty(n)
+    # -K theta with K diagonal (the joint springs, eq. 19).  A coupled stiffness matrix would
+    # enter here and in dF below (packed by pack_flat; the first-order stepper's closed-form
+    # distal joints, decay() and _read_row's k_j theta_j, assume a diagonal K too).
     for j in range(n):
         F[j] = -k[j] * theta[j]
     dF = np.zeros((n, n)) if tangent else np.zeros((0, 0))
@@ -407,10 +417,13 @@ def _run(
     body,
     damping,
     keep,
+    carry,
 ):
     """TR-BDF2 over the segments ``bounds``; returns outputs at ``t_eval`` and the step to try next.
 
-    ``atol`` is per component (n,).
+    ``atol`` is per component (n,).  ``carry``: a last step shortened to land on a segment end
+    does not shrink the next one (the per-sample steppers and the full model; the first-order
+    offline path keeps :func:`.integrate.trbdf2`'s step sequence exactly).
     """
     n = y0.size
     m = t_eval.size
@@ -572,9 +585,7 @@ def _run(
                 stats[1] += 1
             fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
             step = step * fac
-            if (
-                last
-            ):  # a last step shortened to land on the segment end does not shrink the next one
+            if last and carry:
                 step = max(step, full_step)
     return out_y, out_p, nout, OK, bounds[-1], stats, step, faccon
 
@@ -659,6 +670,67 @@ def _newton_tol(rtol: float) -> float:
     return float(max(10 * _EPS / rtol, min(0.03, rtol**0.5)))
 
 
+def _integrate(
+    model: int,
+    y0: np.ndarray,
+    bdiag: np.ndarray,
+    t_span: tuple[float, float],
+    t_eval: Any,
+    breakpoints: Any,
+    rtol: float,
+    atol: np.ndarray,
+    max_steps: int,
+    newton_maxiter: int,
+    parts: tuple[Any, Any, np.ndarray, np.ndarray],
+    carry: bool,
+) -> OdeResult:
+    """The offline drivers' common part: checks, segments, the compiled run, the OdeResult."""
+    t0, t1 = float(t_span[0]), float(t_span[1])
+    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+        raise DynamicsError(f"t_span must be finite with t1 > t0, got {t_span}")
+    bounds = np.array([t0, *sorted(float(b) for b in breakpoints if t0 < b < t1), t1], dtype=float)
+    te = np.ascontiguousarray(t_eval, dtype=float)
+    if (
+        te.ndim != 1
+        or np.any(np.diff(te) < 0)
+        or (te.size and (te[0] < t0 - 1e-12 or te[-1] > t1 + 1e-12))
+    ):
+        raise DynamicsError("t_eval must be sorted and inside t_span")
+    scene, body, damping, keep = parts
+    out_y, out_p, nout, status, t_stop, stats, _, _ = _run(
+        model,
+        np.ascontiguousarray(y0, dtype=float),
+        np.ascontiguousarray(bdiag, dtype=float),
+        bounds,
+        te,
+        float(rtol),
+        atol,
+        int(max_steps),
+        int(newton_maxiter),
+        _newton_tol(rtol),
+        0.0,
+        1.0,
+        scene,
+        body,
+        damping,
+        keep,
+        carry,
+    )
+    ok = status == OK
+    msg = MESSAGES[int(status)] if ok else f"{MESSAGES[int(status)]} at t = {t_stop:.6g}"
+    keys = dict(
+        zip(
+            ("nfev", "njev", "nlu", "nsteps", "nreject", "nit"),
+            (int(v) for v in stats),
+            strict=True,
+        )
+    )
+    start = int(np.searchsorted(te, t0, side="left"))
+    return OdeResult(
+        te[start:nout], out_y[start:nout], ok, 0 if ok else -1, msg, yp=out_p[start:nout], **keys
+    )
+
+
 def integrate_full(
     scene: FullScene,
     t_span: tuple[float, float],
@@ -677,52 +749,58 @@ def integrate_full(
     ``atol``: a number or per component (2N,) (angles [rad], then rates [rad/s]).  Held joints
     keep their initial angle and have zero rate whatever ``dtheta0`` says.
     """
-    t0, t1 = float(t_span[0]), float(t_span[1])
-    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
-        raise DynamicsError(f"t_span must be finite with t1 > t0, got {t_span}")
     n = scene.n
     y0 = np.concatenate(
         (np.asarray(theta0, dtype=float).reshape(n), np.asarray(dtheta0, dtype=float).reshape(n))
     )
     y0[n:][~scene.keep] = 0.0
-    bounds = np.array([t0, *sorted(float(b) for b in breakpoints if t0 < b < t1), t1], dtype=float)
-    te = np.ascontiguousarray(t_eval, dtype=float)
-    if (
-        te.ndim != 1
-        or np.any(np.diff(te) < 0)
-        or (te.size and (te[0] < t0 - 1e-12 or te[-1] > t1 + 1e-12))
-    ):
-        raise DynamicsError("t_eval must be sorted and inside t_span")
-    out_y, out_p, nout, status, t_stop, stats, _, _ = _run(
+    return _integrate(
         MODEL_FULL,
         y0,
         np.ones(2 * n),
-        bounds,
-        te,
-        float(rtol),
+        t_span,
+        t_eval,
+        breakpoints,
+        rtol,
         _atol(atol, 2 * n),
-        int(max_steps),
-        int(newton_maxiter),
-        _newton_tol(rtol),
-        0.0,
-        1.0,
-        scene.scene,
-        scene.body,
-        scene.damping,
-        scene.keep,
+        max_steps,
+        newton_maxiter,
+        (scene.scene, scene.body, scene.damping, scene.keep),
+        True,
     )
-    ok = status == OK
-    msg = MESSAGES[int(status)] if ok else f"{MESSAGES[int(status)]} at t = {t_stop:.6g}"
-    keys = dict(
-        zip(
-            ("nfev", "njev", "nlu", "nsteps", "nreject", "nit"),
-            (int(v) for v in stats),
-            strict=True,
-        )
-    )
-    start = int(np.searchsorted(te, t0, side="left"))
-    return OdeResult(
-        te[start:nout], out_y[start:nout], ok, 0 if ok else -1, msg, yp=out_p[start:nout], **keys
+
+
+def integrate_first_order(
+    scene: _jfo.CompiledScene,
+    t_span: tuple[float, float],
+    y0: np.ndarray,
+    mass: np.ndarray,
+    t_eval: np.ndarray,
+    breakpoints: Any = (),
+    *,
+    rtol: float = 1e-4,
+    atol: float = 1e-8,
+    max_steps: int = 200_000,
+    newton_maxiter: int = 6,
+) -> OdeResult:
+    """Integrate B theta' = F(t, theta) (the first-order model, B = diag(``mass``): the damping,
+    zero entries algebraic) with the compiled TR-BDF2 on ``scene``
+    (:func:`.jit_first_order.compile_scene`); the same step sequence as
+    :func:`.integrate.trbdf2`."""
+    y = np.ascontiguousarray(y0, dtype=float).reshape(-1)
+    return _integrate(
+        MODEL_FIRST_ORDER,
+        y,
+        np.asarray(mass, dtype=float).reshape(y.size),
+        t_span,
+        t_eval,
+        breakpoints,
+        rtol,
+        _atol(atol, y.size),
+        max_steps,
+        newton_maxiter,
+        (scene.args, _NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_)),
+        False,
     )
 
 
@@ -853,13 +931,11 @@ def _unpack(fp, ip):
 
 
 @compiled
-def step_flat(model, fp, ip, y, bdiag, t, dt, tau0, tau1, rtol, atol, newton_tol, h0, faccon, out):
-    """One sample interval [t, t + dt], the motor torque linear from tau0 to tau1.
-
-    ``out`` (y.size + 5) receives the end state, then the step to try next, the Newton rate, the
-    status (:data:`OK` ...), the accepted steps and the right-hand-side evaluations.
-    """
-    scene, body, damping, keep = _unpack(fp, ip)
+def _interval(model, scene, body, damping, keep, y, bdiag, t, dt, tau0, tau1, ctl, atol, out):
+    """Integrate [t, t + dt] from ``y``, the motor linear from tau0 to tau1 (its two knots
+    rewritten); ``ctl`` = [rtol, Newton tolerance, step to try, Newton rate], the last two
+    updated.  The end state goes to ``out[:y.size]`` (``y`` itself on failure); returns
+    (status, accepted steps, evaluations)."""
     kt = scene[12]
     ku = scene[13]
     k0 = scene[10][scene[3]]
@@ -877,41 +953,65 @@ def step_flat(model, fp, ip, y, bdiag, t, dt, tau0, tau1, rtol, atol, newton_tol
         bdiag,
         bounds,
         te,
-        rtol,
+        ctl[0],
         atol,
         10_000,
         6,
-        newton_tol,
-        h0,
-        faccon,
+        ctl[1],
+        ctl[2],
+        ctl[3],
         scene,
         body,
         damping,
         keep,
+        True,
     )
-    n = y.size
     ok = status == OK and nout == 1
-    for j in range(n):
+    for j in range(y.size):
         out[j] = out_y[0, j] if ok else y[j]
-    out[n + OUT_NEXT] = nxt
-    out[n + OUT_FACCON] = fc
-    out[n + OUT_STATUS] = status if nout == 1 or status != OK else NOT_FINITE
-    out[n + OUT_NSTEPS] = stats[3]
-    out[n + OUT_NFEV] = stats[0]
+    ctl[2] = nxt
+    ctl[3] = fc
+    return (status if nout == 1 or status != OK else NOT_FINITE), stats[3], stats[0]
 
 
 @compiled
-def readout(fp, ip, theta):
-    """What an estimate reads at ``theta`` on a flat scene: the penalty contact forces
-    lambda_c = k_c max(0, -g_c) [N], each contact's [gap, link, offset, px, py, nx, ny] and
-    max |F| over the scene's joints (F = tau_m e_1 + Q - K theta at the motor knots' end value)."""
-    scene, _, _, _ = _unpack(fp, ip)
+def step_flat(model, fp, ip, y, bdiag, t, dt, tau0, tau1, rtol, atol, newton_tol, h0, faccon, out):
+    """One sample interval [t, t + dt], the motor torque linear from tau0 to tau1.
+
+    ``out`` (y.size + 5) receives the end state, then the step to try next, the Newton rate, the
+    status (:data:`OK` ...), the accepted steps and the right-hand-side evaluations.
+    """
+    scene, body, damping, keep = _unpack(fp, ip)
+    ctl = np.empty(4)
+    ctl[0] = rtol
+    ctl[1] = newton_tol
+    ctl[2] = h0
+    ctl[3] = faccon
+    status, nsteps, nfev = _interval(
+        model, scene, body, damping, keep, y, bdiag, t, dt, tau0, tau1, ctl, atol, out
+    )
+    n = y.size
+    out[n + OUT_NEXT] = ctl[2]
+    out[n + OUT_FACCON] = ctl[3]
+    out[n + OUT_STATUS] = status
+    out[n + OUT_NSTEPS] = nsteps
+    out[n + OUT_NFEV] = nfev
+
+
+@compiled
+def _contacts(scene, th, tau, forces, info):
+    """max |F| over the scene's joints (F = tau e_1 + Q - K theta, the motor at ``tau``) and the
+    penalty contacts' forces lambda_c = k_c max(0, -g_c) [N] and [gap, link, offset, px, py,
+    nx, ny] into ``forces`` (nc,), ``info`` (nc, INFO_COLS).  The motor's knots are set to
+    ``tau`` (the next interval rewrites them)."""
     lengths, b0 = scene[0], scene[1]
     crows, kpen = scene[7], scene[9]
-    kt = scene[12]
+    kt, ku = scene[12], scene[13]
+    k0 = scene[10][scene[3]]
+    ku[k0] = tau
+    ku[k0 + 1] = tau
     n = lengths.size
-    th = theta[:n].copy()
-    f, _ = applied_force(kt[scene[10][scene[3]] + 1], th, False, *scene)
+    f, _ = applied_force(kt[k0 + 1], th, False, *scene)
     fmax = 0.0
     for j in range(n):
         fmax = max(fmax, abs(f[j]))
@@ -920,18 +1020,209 @@ def readout(fp, ip, theta):
     sn = np.empty(n)
     o = np.empty((n + 1, 2))
     _k.kinematics(lengths, b0, th, phi, cs, sn, o)
-    nc = crows.shape[0]
-    forces = np.zeros(nc)
-    info = np.zeros((nc, _k.INFO_COLS))
     grad = np.empty(n)
     q = np.zeros(n)
     dq = np.zeros((0, 0))
-    for c in range(nc):
+    for c in range(crows.shape[0]):
         gap = _k.contact_eval(
             int(crows[c, 0]), crows[c], lengths, phi, cs, sn, o, 0.0, grad, q, dq, n < 0, info[c]
         )
         forces[c] = kpen[c] * max(0.0, -gap)
+    return fmax
+
+
+@compiled
+def readout(fp, ip, theta, tau):
+    """What an estimate reads at ``theta`` on a flat scene, the motor torque ``tau``: the penalty
+    contact forces lambda_c = k_c max(0, -g_c) [N], each contact's [gap, link, offset, px, py,
+    nx, ny] and max |F| over the scene's joints (F = tau e_1 + Q - K theta)."""
+    scene, _, _, _ = _unpack(fp, ip)
+    nc = scene[7].shape[0]
+    forces = np.zeros(nc)
+    info = np.zeros((nc, _k.INFO_COLS))
+    fmax = _contacts(scene, theta[: scene[0].size].copy(), tau, forces, info)
     return forces, info, fmax
+
+
+# ====================================================================== per-sample read-out
+#: columns of a read-out row (:func:`run_samples`) after the N joint angles
+(
+    ROW_TIP_X,
+    ROW_TIP_Y,
+    ROW_FORCE_X,
+    ROW_FORCE_Y,
+    ROW_MAGNITUDE,
+    ROW_LINK,
+    ROW_OFFSET,
+    ROW_POINT_X,
+    ROW_POINT_Y,
+    ROW_RESIDUAL,
+    ROW_STATUS,
+    ROW_NSTEPS,
+    ROW_CONTACT,
+) = range(13)
+ROW_EXTRA = 13
+
+
+#: layout of a run state (:func:`run_samples`): [rtol, Newton tolerance, step to try, Newton rate,
+#: motor torque], then the N angles from ST_THETA, then the integrated system's state
+ST_THETA = 5
+
+
+def pack_readout(
+    lengths: np.ndarray,
+    base_offset: float,
+    integrated: int,
+    distal_stiffness: np.ndarray,
+    distal_rate: np.ndarray,
+    distal_zero: np.ndarray,
+    bdiag: np.ndarray,
+    atol: np.ndarray,
+) -> np.ndarray:
+    """The constants of :func:`run_samples` besides the scene: the whole chain's geometry (the
+    fingertip), the closed form of the joints the model does not integrate (first-order: the
+    unloaded distal ones, theta_j e^{-rate_j t}, 0 where ``distal_zero``; their stiffness for
+    the residual) and the integrated system's B diagonal and absolute tolerances.  Layout
+    [N, integrated joints, base offset, state size, lengths, k, rate, zero, bdiag, atol]."""
+    n = int(lengths.size)
+    nd = n - int(integrated)
+    ny = int(np.asarray(bdiag).size)
+    parts = [
+        np.array([n, integrated, base_offset, ny], dtype=float),
+        np.asarray(lengths, dtype=float),
+        np.asarray(distal_stiffness, dtype=float).reshape(nd),
+        np.asarray(distal_rate, dtype=float).reshape(nd),
+        np.asarray(distal_zero, dtype=float).reshape(nd),
+        np.asarray(bdiag, dtype=float).reshape(ny),
+        np.asarray(atol, dtype=float).reshape(ny),
+    ]
+    return np.ascontiguousarray(np.concatenate(parts))
+
+
+_RP = 4  # header of pack_readout's layout
+
+
+@compiled
+def _read_row(scene, rp, theta, tau, row):
+    """Fill one read-out row at ``theta`` (the whole chain), the motor at ``tau``: the angles,
+    the fingertip (eq. 3), the contact carrying the largest force (its force lambda n, link,
+    offset, point; none: zero force, link 0, point NaN), the residual max |F| over the whole
+    chain (the integrated joints' F and the distal joints' k theta)."""
+    n = int(rp[0])
+    ns = int(rp[1])
+    lengths = rp[_RP : _RP + n]
+    kd = rp[_RP + n : _RP + 2 * n - ns]
+    x = rp[2]
+    y = 0.0
+    phi = 0.0
+    for j in range(n):
+        row[j] = theta[j]
+        phi += theta[j]
+        x += lengths[j] * math.cos(phi)
+        y += lengths[j] * math.sin(phi)
+    row[n + ROW_TIP_X] = x
+    row[n + ROW_TIP_Y] = y
+    nc = scene[7].shape[0]
+    forces = np.empty(nc)
+    info = np.empty((nc, _k.INFO_COLS))
+    fmax = _contacts(scene, theta[:ns].copy(), tau, forces, info)
+    for j in range(n - ns):
+        fmax = max(fmax, abs(kd[j] * theta[ns + j]))
+    best = -1
+    for c in range(nc):  # the first of the largest, as numpy's argmax
+        if best < 0 or forces[c] > forces[best]:
+            best = c
+    if best >= 0 and forces[best] > 0.0:
+        lam = forces[best]
+        row[n + ROW_FORCE_X] = lam * info[best, 5]
+        row[n + ROW_FORCE_Y] = lam * info[best, 6]
+        row[n + ROW_MAGNITUDE] = lam
+        row[n + ROW_LINK] = info[best, 1] + 1.0
+        row[n + ROW_OFFSET] = info[best, 2]
+        row[n + ROW_POINT_X] = info[best, 3]
+        row[n + ROW_POINT_Y] = info[best, 4]
+    else:
+        row[n + ROW_FORCE_X] = 0.0
+        row[n + ROW_FORCE_Y] = 0.0
+        row[n + ROW_MAGNITUDE] = 0.0
+        row[n + ROW_LINK] = 0.0
+        row[n + ROW_OFFSET] = 0.0
+        row[n + ROW_POINT_X] = np.nan
+        row[n + ROW_POINT_Y] = np.nan
+    row[n + ROW_CONTACT] = best
+    row[n + ROW_RESIDUAL] = fmax
+
+
+@compiled
+def read_row(fp, ip, rp, theta, tau, row):
+    """:func:`_read_row` on a flat scene (a state the caller set, e.g. a restart)."""
+    scene, _, _, _ = _unpack(fp, ip)
+    _read_row(scene, rp, theta, tau, row)
+    row[int(rp[0]) + ROW_STATUS] = OK
+    row[int(rp[0]) + ROW_NSTEPS] = 0
+
+
+@compiled
+def decay(theta, first, rate, zero, dt):
+    """Unloaded distal joints of the inertia-free model over dt: theta_j e^{-k_j dt / c_j}
+    (c_j > 0), 0 (c_j = 0 < k_j: no damping, relaxed at once), held (k_j = c_j = 0)."""
+    for j in range(first, theta.size):
+        if zero[j - first] != 0:
+            theta[j] = 0.0
+        else:
+            theta[j] *= math.exp(-rate[j - first] * dt)
+
+
+@compiled
+def run_samples(model, fp, ip, rp, st, dts, taus, rows):
+    """Step sample after sample and read each one out: one compiled call per sample (S = 1, the
+    live node) or per run of samples (the replay's batch pass).
+
+    ``rp``: the constants of :func:`pack_readout`.  ``st``: the run state, updated in place:
+    [rtol, Newton tolerance, step to try, Newton rate, motor torque] (:data:`ST_THETA` values),
+    the whole chain's N angles, the integrated system's state (first-order theta_1..ns, full
+    model [theta, theta']).  Interval i lasts ``dts[i]`` seconds and ends at the torque
+    ``taus[i]``; ``rows[i]`` (N + ROW_EXTRA) receives its read-out (:func:`_read_row`, then status
+    and integrator steps).  Stops at the first failed interval (its row has the status, the state
+    is that before it); returns the number of intervals done.
+    """
+    scene, body, damping, keep = _unpack(fp, ip)
+    n = int(rp[0])
+    ns = int(rp[1])
+    ny = int(rp[3])
+    nd = n - ns
+    o = _RP + 2 * n - ns
+    rate = rp[o : o + nd]
+    zero = rp[o + nd : o + 2 * nd]
+    bdiag = rp[o + 2 * nd : o + 2 * nd + ny]
+    atol = rp[o + 2 * nd + ny : o + 2 * nd + 2 * ny]
+    ctl = st[:ST_THETA]
+    theta = st[ST_THETA : ST_THETA + n]
+    y = st[ST_THETA + n : ST_THETA + n + ny]
+    ynew = np.empty(ny)
+    for i in range(dts.size):
+        dt = dts[i]
+        tau = taus[i]
+        row = rows[i]
+        if not (dt > 0.0 and math.isfinite(dt) and math.isfinite(tau)):
+            row[n + ROW_STATUS] = NOT_FINITE
+            row[n + ROW_NSTEPS] = 0
+            return i
+        status, nsteps, _ = _interval(
+            model, scene, body, damping, keep, y, bdiag, 0.0, dt, ctl[4], tau, ctl, atol, ynew
+        )
+        row[n + ROW_STATUS] = status
+        row[n + ROW_NSTEPS] = nsteps
+        if status != OK:
+            return i
+        for j in range(ny):
+            y[j] = ynew[j]
+        for j in range(min(n, ny)):
+            theta[j] = ynew[j]
+        decay(theta, ns, rate, zero, dt)
+        ctl[4] = tau
+        _read_row(scene, rp, theta, tau, row)
+    return dts.size
 
 
 def newton_tol(rtol: float) -> float:
@@ -973,7 +1264,7 @@ def warmup() -> None:
         1.0,
         out,
     )
-    readout(fp, ip, np.zeros(2))
+    readout(fp, ip, np.zeros(2), 0.0)
     fp, ip = pack_flat(fs.scene, _NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_))
     step_flat(
         MODEL_FIRST_ORDER,
@@ -992,3 +1283,22 @@ def warmup() -> None:
         1.0,
         out[:5],
     )
+    for model, y, scene_body in (
+        (MODEL_FULL, np.zeros(4), (fs.body, fs.damping, fs.keep)),
+        (MODEL_FIRST_ORDER, np.zeros(2), (_NO_BODY, np.zeros(0), np.zeros(0, dtype=np.bool_))),
+    ):
+        fp, ip = pack_flat(fs.scene, *scene_body)
+        rp = pack_readout(
+            fs.scene[0],
+            0.0,
+            2,
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0),
+            np.ones(y.size),
+            np.full(y.size, 1e-8),
+        )
+        st = np.concatenate(([1e-4, newton_tol(1e-4), 0.0, 1.0, 0.0], np.zeros(2), y))
+        rows = np.zeros((1, 2 + ROW_EXTRA))
+        run_samples(model, fp, ip, rp, st, np.full(1, 1e-3), np.full(1, 0.01), rows)
+        read_row(fp, ip, rp, np.zeros(2), 0.0, rows[0])
