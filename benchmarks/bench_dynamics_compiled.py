@@ -1,7 +1,8 @@
 """The compiled dynamics against today's paths, in one run (issue 15's figures).
 
 1. Per-sample update at N = 8 (the load-cell scene at 1 kHz, the motor torque a slow sine that
-   closes and opens the contact): ``Estimator.update`` per fidelity with its dynamic models
+   closes and opens the contact; the Samples built before the timing): ``Estimator.update`` per
+   fidelity with its dynamic models
    stepped by the Python TR-BDF2 (``DynamicsConfig(compiled=False)``), by the compiled steppers
    of frem/stepping.py with the Python read-out (``compiled_readout=False``), and by one compiled
    call that steps and reads out (the default), same tolerances; and the bare steppers.
@@ -100,6 +101,9 @@ def per_sample(quick: bool) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     dyn = S.penalty_scene(scene.chain, scene.contacts, penalty_stiffness=PENALTY)
+    # the inputs, built beforehand: the timed call is Estimator.update alone (building a frozen
+    # Sample costs ~2.7 us more, the node's own work before it calls update)
+    samples = [Sample(round(t[i] * 1e9), i, float(tau[i])) for i in range(count + 1)]
     for fidelity in S.FIDELITIES:
         # Estimator.update (sensorless): today's Python stepping (compiled=False) and the new one
         # (label, compiled stepper, compiled read-out)
@@ -122,7 +126,7 @@ def per_sample(quick: bool) -> list[str]:
             ok = [0]
 
             def run(i: int, est: Estimator = est) -> None:
-                e = est.update(Sample(round(t[i] * 1e9), i, float(tau[i])))
+                e = est.update(samples[i])
                 ok[0] += bool(e.converged)
 
             def run_next(i: int, run: Callable[[int], None] = run) -> None:
