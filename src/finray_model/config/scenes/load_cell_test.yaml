@@ -31,3 +31,7 @@ structure:
   design: paper_optimum
   material: {youngs_modulus: 54.8e+6}   # (YAML 1.1 floats need the exponent sign)
   contact: {type: plate, x: 0.048}
+# The FREM parameters fitted from that structure by `finray-design fit-frem` (docs/frem_coupled.md;
+# diagonal k: every fidelity takes it; the coupled-K variant, quasi-static only:
+# load_cell_test_fitted_coupled.yaml).
+fitted: load_cell_test_fitted.yaml

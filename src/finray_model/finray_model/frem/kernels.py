@@ -317,10 +317,24 @@ def load_eval(
 
 
 @compiled
+def spring_moment(k: np.ndarray, kc: np.ndarray, theta: np.ndarray, j: int) -> float:
+    """(K theta)_j: k_j theta_j, or row j of a coupled chain's dense K times theta (the same
+    number for a diagonal ``kc``: the off-diagonal terms add exact zeros)."""
+    if kc.shape[0] == 0:
+        return float(k[j] * theta[j])
+    acc = 0.0
+    for i in range(theta.size):
+        acc += kc[j, i] * theta[i]
+    return acc
+
+
+@compiled
 def assemble(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -336,8 +350,12 @@ def assemble(
 ) -> None:
     """Residual R = K theta - Q (eqs. 17, 18, 27) and, if ``tangent``, T = dR/dtheta = K - dQ.
 
-    Loads are scaled by the load factor ``lf``; closed contacts add lam_c grad g_c; G (nc, N)
-    receives every contact's gap gradient and ``info`` its [gap, link, offset, p, n].
+    K is diag(``k``), or the dense (N, N) ``kc`` of a coupled chain (``kc`` of shape (0, 0):
+    diagonal); ``mv`` (N,) (or empty) adds tau (b - e_1) to the motor's generalised force, tau
+    the joint torque of load row 0 (the motor, by the statics' packing) and b the chain's motor
+    vector (docs/frem_coupled.md).  Loads are scaled by the load factor ``lf``; closed contacts
+    add lam_c grad g_c; G (nc, N) receives every contact's gap gradient and ``info`` its [gap,
+    link, offset, p, n].
     """
     n = lengths.size
     nl = loads.shape[0]
@@ -372,13 +390,26 @@ def assemble(
             tangent,
             info[c],
         )
-    for j in range(n):
-        R[j] = k[j] * theta[j] - Q[j]
-    if tangent:
+    if kc.shape[0] == n:
+        tau = 0.0
+        if mv.size == n and nl > 0:
+            tau = lf * loads[0, 3]
         for j in range(n):
-            for i in range(n):
-                T[j, i] = -T[j, i]
-            T[j, j] += k[j]
+            R[j] = spring_moment(k, kc, theta, j) - Q[j]
+            if tau != 0.0:
+                R[j] -= tau * mv[j]
+        if tangent:
+            for j in range(n):
+                for i in range(n):
+                    T[j, i] = kc[j, i] - T[j, i]
+    else:
+        for j in range(n):
+            R[j] = k[j] * theta[j] - Q[j]
+        if tangent:
+            for j in range(n):
+                for i in range(n):
+                    T[j, i] = -T[j, i]
+                T[j, j] += k[j]
 
 
 @compiled
@@ -453,17 +484,22 @@ def lu_substitute(lu: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @compiled
 def lu_solve(
-    A: np.ndarray, b: np.ndarray, tol: float = 1e-14, equilibrate: bool = True
+    A: np.ndarray,
+    b: np.ndarray,
+    tol: float = 1e-14,
+    equilibrate: bool = True,
+    overwrite: bool = False,
 ) -> tuple[np.ndarray, bool]:
     """Solve A x = b by LU with partial pivoting; returns (x, ok).
 
     With ``equilibrate`` the rows are first scaled to max |a_rc| = 1 (a zero row is singular); ok
     is False when a pivot is not finite or not > ``tol`` (relative to the row scale when
-    equilibrated); x is then meaningless.
+    equilibrated); x is then meaningless.  With ``overwrite`` A and b are factored and scaled
+    in place (the caller's scratch arrays) instead of copied.
     """
     m = b.size
-    M = A.copy()
-    x = b.copy()
+    M = A if overwrite else A.copy()
+    x = b if overwrite else b.copy()
     if equilibrate:
         for r in range(m):
             s = 0.0
@@ -483,14 +519,24 @@ def lu_solve(
 
 
 @compiled
-def _free_joints(k: np.ndarray, T: np.ndarray, G: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """Zero-stiffness joints whose distal part carries no load (row and column of T zero).
+def _free_joints(
+    k: np.ndarray,
+    T: np.ndarray,
+    G: np.ndarray,
+    active: np.ndarray,
+    Q: np.ndarray,
+    fixed: np.ndarray,
+) -> None:
+    """Mark in ``fixed`` the zero-stiffness joints whose row and column of T are zero.
 
-    Their angle is indeterminate; the model takes the limit k -> 0+ (the rest angle, 0).
+    With no generalised force on it (nothing beyond it) such a joint's angle is indeterminate; the
+    model takes the limit k -> 0+ (the rest angle, 0).  One with a force on it (Q_j != 0, e.g. a
+    force across a hinge that is momentarily straight, or the motor torque on a free hub) is held
+    for this Newton step and still counts in the convergence test (:func:`_newton`).
     """
     n = k.size
-    fixed = np.zeros(n, dtype=np.bool_)
     for j in range(n):
+        fixed[j] = False
         if k[j] != 0.0:
             continue
         zero = True
@@ -504,7 +550,6 @@ def _free_joints(k: np.ndarray, T: np.ndarray, G: np.ndarray, active: np.ndarray
                     zero = False
                     break
         fixed[j] = zero
-    return fixed
 
 
 @compiled
@@ -527,6 +572,8 @@ def _newton(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -545,9 +592,11 @@ def _newton(
     G: np.ndarray,
     info: np.ndarray,
     fixed: np.ndarray,
+    fresh: bool,
 ) -> tuple[int, int]:
     """Newton with backtracking line search on one active set; theta, lam, active updated in place.
 
+    ``fresh``: R, Q, T, G and info already hold the assembly at theta (with its tangent).
     Returns (status, iterations).  Status _EVENT: an open contact's gap would have turned
     negative along the step; the step was cut at the contact and the contact closed.
     """
@@ -555,7 +604,7 @@ def _newton(
     nc = contacts.shape[0]
     Rt = np.empty(n)
     Qt = np.empty(n)
-    Tt = np.empty((1, 1))
+    Tt = np.empty((n, n))
     Gt = np.empty((nc, n))
     it_info = np.empty((nc, INFO_COLS))
     th_try = np.empty(n)
@@ -574,21 +623,41 @@ def _newton(
     for j in range(n - 1, -1, -1):
         acc += lengths[j]
         reach[j] = acc
+    # R, Q, T, G, info already evaluated at theta (the accepted trial of the line search, which
+    # is assembled with its tangent: the next iteration does not assemble the same state again)
+    current = fresh
     for it in range(max_iter + 1):
-        assemble(
-            lengths, base_offset, k, loads, contacts, lf, theta, lam, active, yes, R, Q, T, G, info
-        )
-        fx = _free_joints(k, T, G, active)
+        if not current:
+            assemble(
+                lengths,
+                base_offset,
+                k,
+                kc,
+                mv,
+                loads,
+                contacts,
+                lf,
+                theta,
+                lam,
+                active,
+                yes,
+                R,
+                Q,
+                T,
+                G,
+                info,
+            )
+        current = False
+        _free_joints(k, T, G, active, Q, fixed)
         for j in range(n):
-            fixed[j] = fx[j]
-            if fx[j]:
+            if fixed[j]:
                 theta[j] = 0.0
         # convergence (relative to the largest torque in play, plus an absolute floor)
         ts = 0.0
         rmax = 0.0
         for j in range(n):
-            ts = max(ts, abs(k[j] * theta[j]), abs(Q[j]))
-            if not fixed[j]:
+            ts = max(ts, abs(spring_moment(k, kc, theta, j)), abs(Q[j]))
+            if not fixed[j] or Q[j] != 0.0:  # a held joint with a load is not in equilibrium
                 rmax = max(rmax, abs(R[j]))
         gmax = 0.0
         na = 0
@@ -621,13 +690,15 @@ def _newton(
             for i in range(n):
                 A[n + a, i] = gscale * G[c, i]
             rhs[n + a] = -gscale * info[c, 0]
-        d, ok = lu_solve(A, rhs)
+        d, ok = lu_solve(A, rhs, 1e-14, yes, yes)  # A, rhs: this iteration's scratch
         if not ok:
             return STATUS_SINGULAR, it
         big = 0.0
         for j in range(n):
             big = max(big, abs(d[j]))
-        if not np.isfinite(big):
+        if not np.isfinite(big) or big == 0.0:
+            # no step although not converged: only held joints carry a residual (a loaded free
+            # hinge with nothing yet to resist it): singular
             return STATUS_SINGULAR, it
         if big > max_step:
             f = max_step / big
@@ -635,6 +706,7 @@ def _newton(
                 d[i] *= f
         merit0 = _merit(R, info, active, fixed, gscale)
         alpha = 1.0
+        sampled = False
         while True:
             for j in range(n):
                 th_try[j] = theta[j] + alpha * d[j]
@@ -646,13 +718,15 @@ def _newton(
                 lengths,
                 base_offset,
                 k,
+                kc,
+                mv,
                 loads,
                 contacts,
                 lf,
                 th_try,
                 lam_try,
                 active,
-                no,
+                yes,
                 Rt,
                 Qt,
                 Tt,
@@ -682,6 +756,7 @@ def _newton(
                 for j in range(n):
                     bound += abs(d[j]) * reach[j]
                 if alpha * bound > gmin:
+                    sampled = True
                     msub = int(min(16.0, np.ceil(alpha * bound / max(gmin, 1e-3 * total))))
                     a_prev = 0.0
                     for c in range(nc):
@@ -696,6 +771,8 @@ def _newton(
                             lengths,
                             base_offset,
                             k,
+                            kc,
+                            mv,
                             loads,
                             contacts,
                             lf,
@@ -741,6 +818,8 @@ def _newton(
                         lengths,
                         base_offset,
                         k,
+                        kc,
+                        mv,
                         loads,
                         contacts,
                         lf,
@@ -784,6 +863,18 @@ def _newton(
             theta[j] = th_try[j]
         for a in range(na):
             lam[idx[a]] = lam_try[idx[a]]
+        if not sampled:
+            for j in range(n):
+                R[j] = Rt[j]
+                Q[j] = Qt[j]
+                for i in range(n):
+                    T[j, i] = Tt[j, i]
+            for c in range(nc):
+                for j in range(n):
+                    G[c, j] = Gt[c, j]
+                for col in range(INFO_COLS):
+                    info[c, col] = it_info[c, col]
+            current = True
     return STATUS_MAX_ITER, max_iter
 
 
@@ -792,10 +883,12 @@ P_RTOL, P_ATOL, P_GTOL, P_MAX_ITER, P_MAX_STEP, P_MAX_SWITCH = range(6)
 
 
 @compiled
-def solve_static(
+def solve_static_coupled(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -812,7 +905,9 @@ def solve_static(
     Complementarity for each contact: g >= 0, lam >= 0, g lam = 0.  ``theta``, ``lam`` and
     ``active`` are the start and receive the result (in place); ``R`` (N,) the residual, ``info``
     (nc, INFO_COLS) the contact state, ``fixed`` (N,) the indeterminate zero-stiffness joints.
-    ``params`` = [rtol, atol, gap_tol, max_iter, max_step, max_switch].
+    ``params`` = [rtol, atol, gap_tol, max_iter, max_step, max_switch].  ``k``: the joint
+    stiffnesses (the diagonal of K); ``kc``, ``mv``: a coupled chain's dense K and motor vector
+    beyond e_1, or empty (see :func:`assemble`).
     Returns (status, iterations, active-set switches, max |R| over the non-fixed joints).
     """
     n = lengths.size
@@ -838,18 +933,41 @@ def solve_static(
     total = lengths.sum() + base_offset
     gscale = (kmax if kmax > 0.0 else 1.0) / total
     # a start that already penetrates an open contact closes it straight away
-    assemble(lengths, base_offset, k, loads, contacts, lf, theta, lam, active, no, R, Q, T, G, info)
+    assemble(
+        lengths,
+        base_offset,
+        k,
+        kc,
+        mv,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+        n >= 0,
+        R,
+        Q,
+        T,
+        G,
+        info,
+    )
+    fresh = True  # R, Q, T, G, info are those of the start: Newton need not assemble it again
     for c in range(nc):
         if not active[c] and info[c, 0] < -gtol:
             active[c] = True
+            fresh = False
     nit = 0
     switches = 0
+    touched = False
     status = STATUS_MAX_ITER
     while True:
         st, it = _newton(
             lengths,
             base_offset,
             k,
+            kc,
+            mv,
             loads,
             contacts,
             lf,
@@ -868,7 +986,9 @@ def solve_static(
             G,
             info,
             fixed,
+            fresh,
         )
+        fresh = False
         nit += it
         if st == _EVENT:
             switches += 1
@@ -876,13 +996,24 @@ def solve_static(
                 status = STATUS_ACTIVE_SET
                 break
             continue
+        if st == STATUS_SINGULAR and not touched:
+            # a loaded free hinge held only by a contact that touches but is still open (a free
+            # hub on the load cell at rest): close the touching contacts and try again
+            touched = True
+            for c in range(nc):
+                if not active[c] and info[c, 0] <= gtol:
+                    active[c] = True
+                    lam[c] = 0.0
+                    st = _EVENT
+            if st == _EVENT:
+                continue
         if st != STATUS_CONVERGED:
             status = st
             break
         # complementarity: release the most negative multiplier, else close the worst gap
         ts = 0.0
         for j in range(n):
-            ts = max(ts, abs(Q[j]), abs(k[j] * theta[j]))
+            ts = max(ts, abs(Q[j]), abs(spring_moment(k, kc, theta, j)))
         ltol = (atol + rtol * ts) / total
         worst = -1
         wval = 0.0
@@ -912,7 +1043,23 @@ def solve_static(
     if status != STATUS_CONVERGED:
         # R, info are those of the last assembly with the last active set; refresh at theta
         assemble(
-            lengths, base_offset, k, loads, contacts, lf, theta, lam, active, no, R, Q, T, G, info
+            lengths,
+            base_offset,
+            k,
+            kc,
+            mv,
+            loads,
+            contacts,
+            lf,
+            theta,
+            lam,
+            active,
+            no,
+            R,
+            Q,
+            T,
+            G,
+            info,
         )
     for c in range(nc):
         if not active[c]:
@@ -927,10 +1074,12 @@ def solve_static(
 
 
 @compiled
-def residual_and_tangent(
+def residual_and_tangent_coupled(
     lengths: np.ndarray,
     base_offset: float,
     k: np.ndarray,
+    kc: np.ndarray,
+    mv: np.ndarray,
     loads: np.ndarray,
     contacts: np.ndarray,
     lf: float,
@@ -947,9 +1096,95 @@ def residual_and_tangent(
     G = np.zeros((nc, n))
     info = np.zeros((nc, INFO_COLS))
     assemble(
-        lengths, base_offset, k, loads, contacts, lf, theta, lam, active, n >= 0, R, Q, T, G, info
+        lengths,
+        base_offset,
+        k,
+        kc,
+        mv,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+        n >= 0,
+        R,
+        Q,
+        T,
+        G,
+        info,
     )
     return R, Q, T, G, info
+
+
+#: the coupling arguments of a diagonal chain (numba freezes module-level arrays as constants)
+NO_COUPLING = np.zeros((0, 0))
+NO_MOTOR_VECTOR = np.zeros(0)
+
+
+@compiled
+def solve_static(
+    lengths: np.ndarray,
+    base_offset: float,
+    k: np.ndarray,
+    loads: np.ndarray,
+    contacts: np.ndarray,
+    lf: float,
+    theta: np.ndarray,
+    lam: np.ndarray,
+    active: np.ndarray,
+    params: np.ndarray,
+    R: np.ndarray,
+    info: np.ndarray,
+    fixed: np.ndarray,
+) -> tuple[int, int, int, float]:
+    """:func:`solve_static_coupled` of a diagonal chain, K = diag(``k``)."""
+    out: tuple[int, int, int, float] = solve_static_coupled(
+        lengths,
+        base_offset,
+        k,
+        NO_COUPLING,
+        NO_MOTOR_VECTOR,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+        params,
+        R,
+        info,
+        fixed,
+    )
+    return out
+
+
+@compiled
+def residual_and_tangent(
+    lengths: np.ndarray,
+    base_offset: float,
+    k: np.ndarray,
+    loads: np.ndarray,
+    contacts: np.ndarray,
+    lf: float,
+    theta: np.ndarray,
+    lam: np.ndarray,
+    active: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`residual_and_tangent_coupled` of a diagonal chain, K = diag(``k``)."""
+    return residual_and_tangent_coupled(
+        lengths,
+        base_offset,
+        k,
+        NO_COUPLING,
+        NO_MOTOR_VECTOR,
+        loads,
+        contacts,
+        lf,
+        theta,
+        lam,
+        active,
+    )
 
 
 @compiled
@@ -1041,4 +1276,24 @@ def warmup() -> None:
         np.empty(2, dtype=np.bool_),
     )
     residual_and_tangent(lengths, 0.0, k, loads, contacts, 1.0, theta, lam, active)
+    kc = np.array([[1.0, 0.1], [0.1, 0.5]])
+    mv = np.array([0.0, 0.2])
+    solve_static_coupled(
+        lengths,
+        0.0,
+        k,
+        kc,
+        mv,
+        loads,
+        contacts,
+        1.0,
+        theta.copy(),
+        lam.copy(),
+        active.copy(),
+        params,
+        np.empty(2),
+        np.empty((2, INFO_COLS)),
+        np.empty(2, dtype=np.bool_),
+    )
+    residual_and_tangent_coupled(lengths, 0.0, k, kc, mv, loads, contacts, 1.0, theta, lam, active)
     generalized_force(lengths, 0.0, loads, contacts, theta, lam)

@@ -9,6 +9,9 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
       lengths: [0.013, 0.010, ...]   # or explicit link lengths [m]
       base_offset: 0.0               # a_0 [m]
       stiffness: {law: parabolic, k1: 0.897}    # eq. 19, or a list k_1..k_N [N m/rad]
+      stiffness_matrix: [[...], ...] # or a coupled joint stiffness K (N x N, symmetric positive
+                                     #   definite; zero rows: free hinges) [N m/rad]
+      motor_vector: [1.0, ...]       # optional b (b_1 = 1): the motor torque acts as tau b
       damping: {law: parabolic, c1: 0.090}      # eq. 19, or a list c_1..c_N [N m s/rad]
       calibration: calib.yaml        # a file written by `finray-frem identify --output`
                                      # (its chain: section; path relative to the scene file)
@@ -28,12 +31,10 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
              continuation: auto, branch: follow}
     reference: {...}                 # optional continuum reference (frem.elastica) for this scene
     experiment:                      # optional: what the live model node must serve
-    (finray_model.live)
-      inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all
-      three) accuracy: {tip_position: 1.0e-3}   # wanted tip-position accuracy [m], or
-      {relative: 0.05}
-                                         #   (of the tip deflection at motor_torque); default
-                                         relative 0.05
+                                     #   (finray_model.live)
+      inputs: [motor_torque, load_cell, tracked_angles]   # the inputs that exist (default: all)
+      accuracy: {tip_position: 1.0e-3}   # wanted tip-position accuracy [m], or {relative: 0.05}
+                                     #   (of the tip deflection at motor_torque; default 0.05)
       sample_rate: 1000              # input (DAQ) sample rate [Hz]; the output resolution
       bandwidth: 0.05                # [Hz] fastest significant content of the inputs; omitted: the
                                      #   inputs are taken as quasi-static (slow against every mode)
@@ -45,7 +46,8 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
       material: {youngs_modulus: 54.8e6}
       contact: {type: plate, x: 0.048}
     fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
-                                     #   (a file name, relative to the scene's directory)
+                                     #   (a file name, relative to the scene's directory;
+                                     #   written by `finray-design fit-frem`)
 
 A ``chain.rod`` chain knows its layout (``Scene.layout``) and how much of the motor torque reaches
 joint 1 (``Scene.motor_gain``: the paper layout lumps a compliant base in series with the first
@@ -176,12 +178,12 @@ class Scene:
     solver: dict[str, Any] = field(default_factory=dict)
     solve_options: dict[str, Any] = field(default_factory=dict)
     description: str = ""
-    reference: Mapping | None = None
+    reference: Mapping[str, Any] | None = None
     source: Path | None = None
     layout: str = "paper"
     motor_gain: float = 1.0
     experiment: Experiment | None = None
-    spec: Mapping | None = None
+    spec: Mapping[str, Any] | None = None
     structure: Mapping[str, Any] | None = None
     fitted: str | None = None
 
@@ -202,7 +204,7 @@ class Scene:
             **self.solver,
         )
 
-    def solve(self, motor_torque: float | None = None, **kwargs) -> EquilibriumResult:
+    def solve(self, motor_torque: float | None = None, **kwargs: Any) -> EquilibriumResult:
         """Solve the scene (``kwargs`` override the scene's solve options).
 
         ``motor_torque`` [N m] replaces the scene's (it reaches joint 1 times ``motor_gain``).
@@ -216,11 +218,11 @@ def _where(ctx: str) -> str:
     return f" ({ctx})" if ctx else ""
 
 
-def _num(d: Mapping, key: str, ctx: str, default=None) -> float:
+def _num(d: Mapping[str, Any], key: str, ctx: str, default: float | None = None) -> float:
     if key not in d:
         if default is None:
             raise SceneError(f"missing key '{key}'{_where(ctx)}")
-        return default
+        return float(default)
     try:
         v = float(d[key])
     except (TypeError, ValueError):
@@ -228,7 +230,7 @@ def _num(d: Mapping, key: str, ctx: str, default=None) -> float:
     return v
 
 
-def _law(spec, n: int, name: str, first: str, ctx: str) -> np.ndarray:
+def _law(spec: Any, n: int, name: str, first: str, ctx: str) -> np.ndarray:
     if spec is None:
         return np.zeros(n)
     if isinstance(spec, Mapping):
@@ -246,7 +248,9 @@ def _law(spec, n: int, name: str, first: str, ctx: str) -> np.ndarray:
     return arr
 
 
-def chain_from_mapping(spec: Mapping, base_dir: Path | None = None, ctx: str = "chain") -> Chain:
+def chain_from_mapping(
+    spec: Mapping[str, Any], base_dir: Path | None = None, ctx: str = "chain"
+) -> Chain:
     """A :class:`Chain` from a scene's ``chain`` section (see the module docstring)."""
     return _chain_layout_gain(spec, base_dir, ctx)[0]
 
@@ -280,18 +284,30 @@ def _chain_layout_gain(
                 f"unknown chain preset {spec.get('preset')!r} (known: paper){_where(ctx)}"
             )
         n = lengths.size
+        c = _law(spec.get("damping"), n, "damping", "c1", ctx)
+        offset = _num(spec, "base_offset", ctx, 0.0)
+        motor = spec.get("motor_vector")
+        if "stiffness_matrix" in spec:  # a coupled chain (docs/frem_coupled.md)
+            if "stiffness" in spec:
+                raise SceneError(
+                    f"give either stiffness or stiffness_matrix, not both{_where(ctx)}"
+                )
+            matrix = np.asarray(spec["stiffness_matrix"], dtype=float)
+            chain = Chain(
+                lengths, damping=c, base_offset=offset, stiffness_matrix=matrix, motor_vector=motor
+            )
+            return chain, "paper", 1.0
         k = _law(
             spec.get("stiffness", {"law": "parabolic", "k1": 0.897}), n, "stiffness", "k1", ctx
         )
-        c = _law(spec.get("damping"), n, "damping", "c1", ctx)
-        return Chain(lengths, k, c, base_offset=_num(spec, "base_offset", ctx, 0.0)), "paper", 1.0
+        return Chain(lengths, k, c, offset, motor_vector=motor), "paper", 1.0
     except FremError as err:
         raise SceneError(f"{err}{_where(ctx)}") from None
     except (TypeError, ValueError, KeyError) as err:
         raise SceneError(f"malformed chain section: {err!s}{_where(ctx)}") from None
 
 
-def _discretised(spec: Mapping, ctx: str):
+def _discretised(spec: Mapping[str, Any], ctx: str) -> layouts.Discretisation:
     """Chain from a continuum rod with a layout (finray_model.frem.layouts, frem.elastica)."""
     rod, base = rod_and_base(spec, ctx)
     return layouts.discretise(
@@ -299,7 +315,7 @@ def _discretised(spec: Mapping, ctx: str):
     )
 
 
-def rod_and_base(spec: Mapping, ctx: str = "chain"):
+def rod_and_base(spec: Mapping[str, Any], ctx: str = "chain") -> tuple[el.Rod, el.Base]:
     """The continuum rod and base (frem.elastica ``Rod``, ``Base``) of a ``chain.rod`` section."""
     rd = spec["rod"]
     if (
@@ -336,7 +352,7 @@ def locate_arclength(chain: Chain, s: float) -> tuple[int, float]:
     return i + 1, float(np.clip(s - starts[i], 0.0, chain.lengths[i]))
 
 
-def _link_offset(chain: Chain, d: Mapping, ctx: str) -> tuple[int, float]:
+def _link_offset(chain: Chain, d: Mapping[str, Any], ctx: str) -> tuple[int, float]:
     if "s" in d:
         return locate_arclength(chain, _num(d, "s", ctx))
     if "link" not in d:
@@ -344,7 +360,7 @@ def _link_offset(chain: Chain, d: Mapping, ctx: str) -> tuple[int, float]:
     return int(d["link"]), _num(d, "offset", ctx, 0.0)
 
 
-def _load(chain: Chain, d: Mapping, ctx: str) -> Load:
+def _load(chain: Chain, d: Mapping[str, Any], ctx: str) -> Load:
     kind = d.get("type")
     if kind == "fixed_force":
         link, off = _link_offset(chain, d, ctx)
@@ -360,7 +376,7 @@ def _load(chain: Chain, d: Mapping, ctx: str) -> Load:
     )
 
 
-def _contact(chain: Chain, d: Mapping, ctx: str) -> Contact:
+def _contact(chain: Chain, d: Mapping[str, Any], ctx: str) -> Contact:
     kind = d.get("type")
     if kind == "plane":
         link, off = _link_offset(chain, d, ctx)
@@ -376,7 +392,7 @@ def _contact(chain: Chain, d: Mapping, ctx: str) -> Contact:
 
 
 def scene_from_mapping(
-    data: Mapping, base_dir: Path | None = None, source: Path | None = None
+    data: Mapping[str, Any], base_dir: Path | None = None, source: Path | None = None
 ) -> Scene:
     """A :class:`Scene` from a parsed YAML mapping."""
     where = str(source) if source else "scene"
@@ -508,7 +524,7 @@ _EXPERIMENT_KEYS = {
 }
 
 
-def _positive(d: Mapping, key: str, ctx: str) -> float:
+def _positive(d: Mapping[str, Any], key: str, ctx: str) -> float:
     v = _num(d, key, ctx)
     if not (math.isfinite(v) and v > 0):
         raise SceneError(f"'{key}' must be a finite number > 0, got {d[key]!r}{_where(ctx)}")
@@ -593,12 +609,12 @@ def _experiment(spec: Any, ctx: str) -> Experiment:
 
 def write_calibration(
     path: str | Path,
-    lengths,
+    lengths: Any,
     k1: float,
     c1: float | None = None,
     *,
     base_offset: float = 0.0,
-    extra: Mapping | None = None,
+    extra: Mapping[str, Any] | None = None,
 ) -> None:
     """Write a calibration YAML (``chain:`` section a scene can reference) for a parabolic chain."""
     chain: dict[str, Any] = {

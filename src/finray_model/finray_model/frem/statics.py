@@ -31,12 +31,14 @@ See docs/frem.md.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import NamedTuple, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import kernels as _k
 from .chain import Chain
@@ -77,6 +79,13 @@ STATUS_MESSAGES = {
     STATUS_NO_EQUILIBRIUM: "no static equilibrium",
     STATUS_UNSTABLE: "converged to an unstable equilibrium and found no stable one",
 }
+
+
+#: what the compiled solver returns to :meth:`StaticProblem._kernel`'s callers: (theta, lam,
+#: active, status, iterations, active-set switches, R, info, fixed, max |R|)
+KernelOut = tuple[
+    np.ndarray, np.ndarray, np.ndarray, int, int, int, np.ndarray, np.ndarray, np.ndarray, float
+]
 
 
 @functools.cache
@@ -188,16 +197,17 @@ class EquilibriumResult:
         """Force each contact applies to the finger, lam_c n_c, shape (nc, 2) [N]."""
         if self._info.shape[0] == 0:
             return np.zeros((0, 2))
-        return self.multipliers[:, None] * self._info[:, 5:7]
+        return np.asarray(self.multipliers[:, None] * self._info[:, 5:7])
 
     @cached_property
     def joint_positions(self) -> np.ndarray:
         """Joint and fingertip positions (N+1, 2) [m]."""
-        return self.problem.chain.joint_positions(self.theta)
+        return np.asarray(self.problem.chain.joint_positions(self.theta))
 
     @property
     def fingertip(self) -> np.ndarray:
-        return self.joint_positions[-1]
+        """Fingertip position (2,) [m]."""
+        return np.asarray(self.joint_positions[-1])
 
     def stability(self) -> Stability:
         """Eigen-analysis of the reduced tangent at this state (computed on demand)."""
@@ -209,7 +219,7 @@ class EquilibriumResult:
             motor_torque=self.motor_torque,
         )
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """JSON-friendly summary (SI units, 1-based link numbers)."""
         cps = self.contact_points
         return {
@@ -244,7 +254,7 @@ class EquilibriumResult:
         }
 
 
-def _positive(name: str, value, allow_zero: bool = False) -> float:
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
     v = float(value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         raise StaticsError(
@@ -353,6 +363,17 @@ class StaticProblem:
             dtype=float,
         )
         self._no_equilibrium = self._hinge_check()
+        # a coupled chain's dense K and motor vector beyond e_1 (kernels.assemble); empty: diagonal
+        self._kc = (
+            _k.NO_COUPLING
+            if chain.stiffness_matrix is None
+            else np.ascontiguousarray(chain.stiffness_matrix)
+        )
+        self._mv = _k.NO_MOTOR_VECTOR
+        if chain.motor_vector is not None:
+            self._mv = np.ascontiguousarray(chain.motor_vector - np.eye(chain.n)[0])
+            if chain.stiffness_matrix is None:  # the kernels apply b with a dense K
+                self._kc = np.ascontiguousarray(np.diag(chain.stiffness))
         self._zero_theta = np.zeros(chain.n)
         self._zero_lam = np.zeros(self._nc)
         self._no_active = np.zeros(self._nc, dtype=np.bool_)
@@ -364,6 +385,15 @@ class StaticProblem:
         return PackedTables(self._loads, self._contacts, self._params, self._no_equilibrium)
 
     # ------------------------------------------------------------------ evaluation
+    def _motor(self, motor_torque: float | None) -> float:
+        """The motor torque of a solve: the problem's, or ``motor_torque`` (checked finite)."""
+        if motor_torque is None:
+            return float(self.motor_torque)
+        tau = float(motor_torque)
+        if not math.isfinite(tau):
+            raise StaticsError(f"motor torque must be finite, got {motor_torque!r}")
+        return tau
+
     def _table(self, motor_torque: float | None) -> np.ndarray:
         if motor_torque is None:
             return self._loads
@@ -376,13 +406,13 @@ class StaticProblem:
 
     def residual(
         self,
-        theta,
-        multipliers=None,
-        active=None,
+        theta: ArrayLike,
+        multipliers: ArrayLike | None = None,
+        active: ArrayLike | None = None,
         load_factor: float = 1.0,
         *,
         motor_torque: float | None = None,
-    ):
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """R (N,), tangent dR/dtheta (N, N), contact gradients G (nc, N) and gaps (nc,) at a state.
 
         Closed contacts (``active``, default: those with a non-zero multiplier) add
@@ -399,10 +429,12 @@ class StaticProblem:
         if lam.shape != (self._nc,):
             raise StaticsError(f"multipliers must have shape ({self._nc},), got {lam.shape}")
         act = (lam != 0.0) if active is None else np.ascontiguousarray(active, dtype=np.bool_)
-        R, _Q, T, G, info = _k.residual_and_tangent(
+        R, _Q, T, G, info = _k.residual_and_tangent_coupled(
             self.chain.lengths,
             self.chain.base_offset,
             self.chain.stiffness,
+            self._kc,
+            self._mv,
             self._table(motor_torque),
             self._contacts,
             float(load_factor),
@@ -414,9 +446,9 @@ class StaticProblem:
 
     def stability(
         self,
-        theta,
-        multipliers=None,
-        active=None,
+        theta: ArrayLike,
+        multipliers: ArrayLike | None = None,
+        active: ArrayLike | None = None,
         load_factor: float = 1.0,
         *,
         motor_torque: float | None = None,
@@ -453,19 +485,26 @@ class StaticProblem:
         return Stability(w, negative, conservative, stable, mode)
 
     # ------------------------------------------------------------------ solving
-    def _kernel(self, table, lf, theta, lam, active):
-        """Run the compiled solver on copies of the start state; returns a tuple 'out'."""
-        n, nc = self.chain.n, self._nc
+    def _kernel(
+        self, tau: float, lf: float, theta: np.ndarray, lam: np.ndarray, active: np.ndarray
+    ) -> KernelOut:
+        """Run the compiled solver at motor torque ``tau`` on copies of the start state; returns
+        (theta, lam, active, status, nit, switches, R, info, fixed, max |R|)."""
+        n = self.chain.n
+        table = self._loads.copy()
+        table[0, 3] = tau
         theta = theta.copy()
         lam = lam.copy()
         active = active.copy()
         R = np.empty(n)
-        info = np.empty((nc, _k.INFO_COLS))
+        info = np.empty((self._nc, _k.INFO_COLS))
         fixed = np.empty(n, dtype=np.bool_)
-        st, nit, sw, rn = _k.solve_static(
+        st, nit, sw, rn = _k.solve_static_coupled(
             self.chain.lengths,
             self.chain.base_offset,
             self.chain.stiffness,
+            self._kc,
+            self._mv,
             table,
             self._contacts,
             lf,
@@ -480,8 +519,17 @@ class StaticProblem:
         return theta, lam, active, st, nit, sw, R, info, fixed, rn
 
     def _result(
-        self, out, tau, lf, steps, nit_total=None, status=None, branch="", bif=(), extra=""
-    ):
+        self,
+        out: KernelOut,
+        tau: float,
+        lf: float,
+        steps: int,
+        nit_total: int | None = None,
+        status: int | None = None,
+        branch: str = "",
+        bif: Iterable[float] = (),
+        extra: str = "",
+    ) -> EquilibriumResult:
         theta, lam, active, st, nit, switches, R, info, fixed, rn = out
         if status is not None:
             st = status
@@ -515,7 +563,7 @@ class StaticProblem:
             switches,
         )
 
-    def _diagnose(self, msg: str, theta, R) -> str:
+    def _diagnose(self, msg: str, theta: np.ndarray, R: np.ndarray) -> str:
         k = self.chain.stiffness
         if R.size == 0 or not np.all(np.isfinite(R)):
             return msg
@@ -539,9 +587,9 @@ class StaticProblem:
         self,
         motor_torque: float | None = None,
         *,
-        theta0=None,
-        multipliers0=None,
-        active0=None,
+        theta0: ArrayLike | None = None,
+        multipliers0: ArrayLike | None = None,
+        active0: ArrayLike | None = None,
         warm_start: EquilibriumResult | None = None,
         continuation: bool | str = "auto",
         branch: str = "follow",
@@ -570,8 +618,7 @@ class StaticProblem:
                 the rest state with ``branch="stable"``; if no stable equilibrium is found the
                 result has ``success`` False and status 8.  Costs an eigen-analysis per solve.
         """
-        table = self._table(motor_torque)
-        tau = float(table[0, 3])
+        tau = self._motor(motor_torque)
         if warm_start is not None:  # the hot path: arrays we produced ourselves
             if warm_start.problem is not self and (
                 warm_start.theta.shape != (self.chain.n,)
@@ -594,7 +641,7 @@ class StaticProblem:
             )
             if not res.success or res.stability().stable:
                 return res
-            alt = self._continuation(table, tau, "stable", initial_steps, min_step, res.nit)
+            alt = self._continuation(tau, "stable", initial_steps, min_step, res.nit)
             if alt.success and alt.stability().stable:
                 alt.message += (
                     "; the first equilibrium found was unstable: "
@@ -608,31 +655,32 @@ class StaticProblem:
             )
             return res
         if continuation == "auto" and branch == "follow" and self._no_equilibrium is None:
-            out = self._kernel(table, 1.0, theta, lam, active)
+            out = self._kernel(tau, 1.0, theta, lam, active)
             if out[3] == 0:
                 return self._result(out, tau, 1.0, 0)
-            return self._continuation(
-                table, tau, branch, initial_steps, min_step, out[4], fallback=out
-            )
+            return self._continuation(tau, branch, initial_steps, min_step, out[4], fallback=out)
         if branch not in ("follow", "stable"):
             raise StaticsError(f"branch must be 'follow' or 'stable', got {branch!r}")
         if continuation not in ("auto", True, False):
             raise StaticsError(f"continuation must be 'auto', True or False, got {continuation!r}")
         if self._no_equilibrium is not None:
-            out = self._kernel(table, 1.0, theta, lam, active)
+            out = self._kernel(tau, 1.0, theta, lam, active)
             return self._result(
                 out, tau, 1.0, 0, status=STATUS_NO_EQUILIBRIUM, extra=self._no_equilibrium
             )
         if continuation is not True:
-            out = self._kernel(table, 1.0, theta, lam, active)
+            out = self._kernel(tau, 1.0, theta, lam, active)
             if out[3] == 0 or continuation is False:
                 return self._result(out, tau, 1.0, 0)
-            return self._continuation(
-                table, tau, branch, initial_steps, min_step, out[4], fallback=out
-            )
-        return self._continuation(table, tau, branch, initial_steps, min_step, 0)
+            return self._continuation(tau, branch, initial_steps, min_step, out[4], fallback=out)
+        return self._continuation(tau, branch, initial_steps, min_step, 0)
 
-    def _start(self, theta0, multipliers0, active0):
+    def _start(
+        self,
+        theta0: ArrayLike | None,
+        multipliers0: ArrayLike | None,
+        active0: ArrayLike | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n, nc = self.chain.n, self._nc
         theta = self._zero_theta if theta0 is None else np.asarray(theta0, dtype=float)
         lam = self._zero_lam if multipliers0 is None else np.asarray(multipliers0, dtype=float)
@@ -676,10 +724,16 @@ class StaticProblem:
         return None
 
     def _continuation(
-        self, table, tau, branch, initial_steps, min_step, nit0, fallback=None
+        self,
+        tau: float,
+        branch: str,
+        initial_steps: int,
+        min_step: float,
+        nit0: int,
+        fallback: KernelOut | None = None,
     ) -> EquilibriumResult:
         """Load continuation 0 -> 1 from the rest state, adaptive steps, branch tracking."""
-        out = self._kernel(table, 0.0, self._zero_theta, self._zero_lam, self._no_active)
+        out = self._kernel(tau, 0.0, self._zero_theta, self._zero_lam, self._no_active)
         nit = nit0 + out[4]
         if out[3] != 0:
             return self._result(
@@ -698,7 +752,7 @@ class StaticProblem:
         )
         while lf < 1.0:
             target = min(1.0, lf + ds)
-            trial = self._kernel(table, target, last[0], last[1], last[2])
+            trial = self._kernel(tau, target, last[0], last[1], last[2])
             nit += trial[4]
             if trial[3] != 0:
                 ds *= 0.5
@@ -720,13 +774,11 @@ class StaticProblem:
             if track:
                 stab = self.stability(trial[0], trial[1], trial[2], target, motor_torque=tau)
                 if stab.negative > neg_prev:
-                    where, extra_nit = self._locate_bifurcation(
-                        table, tau, lf, last, target, neg_prev
-                    )
+                    where, extra_nit = self._locate_bifurcation(tau, lf, last, target, neg_prev)
                     nit += extra_nit
                     bif.append(where)
                     if branch == "stable":
-                        alt = self._switch_branch(table, target, trial, stab, tau)
+                        alt = self._switch_branch(target, trial, stab, tau)
                         if alt is not None:
                             trial, stab = alt
                             nit += trial[4]
@@ -747,13 +799,21 @@ class StaticProblem:
             bif=bif,
         )
 
-    def _locate_bifurcation(self, table, tau, lo, lo_state, hi, neg_lo, rel_tol: float = 1e-6):
+    def _locate_bifurcation(
+        self,
+        tau: float,
+        lo: float,
+        lo_state: KernelOut,
+        hi: float,
+        neg_lo: int,
+        rel_tol: float = 1e-6,
+    ) -> tuple[float, int]:
         """Bisect the load factor where the branch's count of negative eigenvalues rises."""
         nit = 0
         state = lo_state
         while hi - lo > rel_tol * max(hi, 1e-12):
             mid = 0.5 * (lo + hi)
-            trial = self._kernel(table, mid, state[0], state[1], state[2])
+            trial = self._kernel(tau, mid, state[0], state[1], state[2])
             nit += trial[4]
             if trial[3] != 0:
                 break
@@ -773,7 +833,9 @@ class StaticProblem:
             ", switched at a bifurcation" if switched else ", continuous from the rest state"
         )
 
-    def _switch_branch(self, table, lf, trial, stab: Stability, tau):
+    def _switch_branch(
+        self, lf: float, trial: KernelOut, stab: Stability, tau: float
+    ) -> tuple[KernelOut, Stability] | None:
         """Perturb along the critical mode(s) and re-solve; keep a state with fewer unstable
         modes."""
         mode = stab.mode / max(1e-300, np.abs(stab.mode).max())
@@ -781,7 +843,7 @@ class StaticProblem:
         for amp in (0.3, 0.1, 1.0):
             for sign in (1.0, -1.0):
                 th = trial[0] + sign * amp * mode
-                alt = self._kernel(table, lf, th, trial[1], trial[2])
+                alt = self._kernel(tau, lf, th, trial[1], trial[2])
                 if alt[3] != _k.STATUS_CONVERGED:
                     continue
                 s2 = self.stability(alt[0], alt[1], alt[2], lf, motor_torque=tau)
@@ -793,7 +855,7 @@ class StaticProblem:
 
 
 def solve_equilibrium(
-    chain: Chain, loads: Sequence[Load | Contact] = (), **kwargs
+    chain: Chain, loads: Sequence[Load | Contact] = (), **kwargs: Any
 ) -> EquilibriumResult:
     """One-shot :meth:`StaticProblem.solve`; solver options (rtol, atol, gap_tol, max_iter,
     max_step) go to the problem, the rest (motor_torque, theta0, warm_start, continuation, ...) to
