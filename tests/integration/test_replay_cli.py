@@ -48,10 +48,8 @@ def test_report_and_no_overwrite_without_force(bag, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not overwriting without --force" in err and "report.md" in err
     assert (out / "report.md").stat().st_mtime_ns == before
-    assert (
-        main([str(path), "--out", str(out), "--no-progress", "--no-plots", "--force", "--no-fused"])
-        == 0
-    )
+    opts = ["--no-progress", "--no-plots", "--force", "--no-fused", "--frem-source", "scene"]
+    assert main([str(path), "--out", str(out), *opts]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["runs"]) == ["quasi_static/sensorless"]
 

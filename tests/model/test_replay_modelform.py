@@ -283,3 +283,15 @@ def test_findings_name_the_links_the_way_they_bend_and_the_force():
         "FREM (parabolic law) follows the truth: every link angle within 1 % of the largest "
         "truth angle (limit 5 %) and its contact force within 0.69 %."
     )
+
+
+def test_the_shipped_load_cell_scene_offers_its_fitted_frem():
+    """load_cell_test names load_cell_test_fitted.yaml (finray-design fit-frem), which loads
+    with the same number of joints and the same plate contact."""
+    scene = load_scene("load_cell_test")
+    assert available_sources(scene) == ("scene", "fitted")
+    frem = load_frem_source("load_cell_test", "fitted")
+    assert frem.path == SCENE_DIR / "load_cell_test_fitted.yaml"
+    assert frem.scene.chain.n == scene.chain.n == 8
+    assert [type(c).__name__ for c in frem.scene.contacts] == ["PlaneContact"]
+    assert not np.allclose(frem.scene.chain.stiffness, scene.chain.stiffness)
