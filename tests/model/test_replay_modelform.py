@@ -295,3 +295,63 @@ def test_the_shipped_load_cell_scene_offers_its_fitted_frem():
     assert frem.scene.chain.n == scene.chain.n == 8
     assert [type(c).__name__ for c in frem.scene.contacts] == ["PlaneContact"]
     assert not np.allclose(frem.scene.chain.stiffness, scene.chain.stiffness)
+
+
+def test_a_batch_pass_that_disagrees_with_the_estimator_is_not_reported(exact):
+    """A sensorless batch that is not Estimator.update's answer (here: its angles zeroed) is
+    caught at the check samples, said in the warnings, and the pass is solved sample by
+    sample, cold: the run equals cold updates."""
+    from finray_model.estimator import Estimator, EstimatorConfig, Sample
+
+    _, base, truth, res = exact
+    scene = load_scene(base)
+
+    def make(**kw):
+        est = Estimator.from_scene(scene, EstimatorConfig(**kw))
+        real = est.sensorless_batch
+
+        def broken(*args, **kwargs):
+            out = real(*args, **kwargs)
+            out.theta[:] = 0.0
+            return out
+
+        est.sensorless_batch = broken
+        return est
+
+    run = A.run_estimator(res.streams, make, fidelity="quasi_static", every=50)
+    (note,) = run.notes
+    assert "disagrees with a cold Estimator.update" in note and "solved cold" in note
+    probe = Estimator.from_scene(scene, EstimatorConfig(mode="sensorless"))
+    for k in (0, run.size // 2, run.size - 1):
+        i = int(run.daq_index[k])
+        probe.reset()
+        e = probe.update(Sample(int(res.streams.daq.t_ns[i]), i, float(res.streams.daq.torque[i])))
+        np.testing.assert_allclose(run.theta[k], e.joint_angles, atol=1e-9)
+    assert np.abs(run.theta).max() > 0.1
+    good = A.run_estimator(
+        res.streams,
+        lambda **kw: Estimator.from_scene(scene, EstimatorConfig(**kw)),
+        fidelity="quasi_static",
+        every=50,
+    )
+    assert good.notes == []
+    np.testing.assert_allclose(good.theta[-1], truth.theta[good.daq_index[-1]], atol=1e-9)
+
+
+def test_the_shipped_fitted_frem_row_is_its_own_statics(tmp_path):
+    """On a bag of the paper's chain, the fitted FREM's row is the fitted scene solved directly
+    (StaticProblem, cold) at the hold's torques, whatever path the replay took."""
+    scene = load_scene("load_cell_test")
+    truth = write_synthetic_bag(tmp_path / "bag", scene, duration=1.0, daq_rate=250.0)
+    with open_bag(tmp_path / "bag") as bag:
+        res = A.replay(
+            bag, load_frem_source(scene, "fitted").scene, fused=False, frem_source="fitted"
+        )
+    (row,) = model_form(res).rows
+    fitted = load_scene("load_cell_test_fitted")
+    problem = StaticProblem(fitted.chain, list(fitted.contacts), rtol=1e-12, atol=1e-14)
+    tau_f, frames = _hold(truth.frame_t_ns, truth)
+    solved = [problem.solve(t) for t in tau_f[frames]]
+    assert all(r.success for r in solved)
+    np.testing.assert_allclose(row.angles, np.mean([r.theta for r in solved], axis=0), atol=2e-5)
+    assert row.angles[0] > 0.1  # the free hub turns: not the rest state

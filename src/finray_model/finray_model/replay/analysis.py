@@ -392,6 +392,7 @@ class RunResult:
     estimates: list[Estimate] | None = None
     cpu_time: float = math.nan  # process CPU time of the pass (excludes waiting for a busy CPU)
     frem: str = "scene"  # where the FREM's parameters came from (finray_model.frem_source)
+    notes: list[str] = field(default_factory=list)  # what the report must warn about this pass
 
     @property
     def key(self) -> str:
@@ -460,6 +461,8 @@ def run_estimator(
     S, n = d_idx.size, est.chain.n
     # numba: loaded once per process (per argument types), not part of the timing
     est.warm_kernels()
+    notes: list[str] = []
+    cold = False  # solve every sample from scratch (the warm start is not to be trusted)
     if source == "sensorless" and not keep and est.batch_available:
         # the fast path: the same solves as Estimator.update, straight into arrays
         start = time.perf_counter()
@@ -469,25 +472,42 @@ def run_estimator(
         )
         wall = time.perf_counter() - start
         cpu = time.process_time() - cpu0
-        return RunResult(
-            fidelity,
-            source,
-            d_idx,
-            f_idx,
-            b.stamp_ns,
-            b.theta,
-            b.contact_force,
-            b.contact_force_sigma,
-            b.in_contact,
-            b.converged,
-            b.valid,
-            b.solve_time,
-            b.iterations,
-            wall,
-            [fidelity],
-            None,
-            cpu,
+        disagree = (
+            _batch_disagreement(
+                daq, d_idx, b.theta, b.converged, make_estimator, fidelity, estimator_kwargs
+            )
+            if fidelity == "quasi_static"
+            else None
         )
+        if disagree is not None:  # never report a fast path that is not the estimator's answer
+            notes.append(
+                f"the warm-started solve disagrees with a cold Estimator.update ({disagree}): "
+                "every sample solved cold instead (reset before each update; its solve times "
+                "are a cold solve's). The live node's warm-started estimator gives the other "
+                "answer: an estimator defect to fix, not the model's"
+            )
+            est = make_estimator(fidelity=fidelity, mode="sensorless", **estimator_kwargs)
+            cold = True
+        else:
+            return RunResult(
+                fidelity,
+                source,
+                d_idx,
+                f_idx,
+                b.stamp_ns,
+                b.theta,
+                b.contact_force,
+                b.contact_force_sigma,
+                b.in_contact,
+                b.converged,
+                b.valid,
+                b.solve_time,
+                b.iterations,
+                wall,
+                [fidelity],
+                None,
+                cpu,
+            )
     theta = np.full((S, n), np.nan)
     force = np.full((S, 2), np.nan)
     sig = np.full(S, np.nan)
@@ -508,6 +528,8 @@ def run_estimator(
         fi = int(f_idx[k])
         if fi >= 0 and tracker is not None:
             tracked = TrackedAngles(int(tracker.t_ns[fi]), tracker.theta[fi], tracker.sigma[fi])
+        if cold:
+            est.reset()
         e = est.update(
             Sample(int(t_ns[i]), int(seq[i]), float(tq[i]), tracked, float(ld[i]), int(stat[i]))
         )
@@ -542,7 +564,49 @@ def run_estimator(
         sorted(used),
         kept,
         cpu,
+        notes=notes,
     )
+
+
+def _batch_disagreement(
+    daq: DaqStream,
+    d_idx: np.ndarray,
+    theta: np.ndarray,
+    converged: np.ndarray,
+    make_estimator: Callable[..., Estimator],
+    fidelity: str,
+    estimator_kwargs: Mapping[str, Any],
+    *,
+    atol: float = 1e-6,
+) -> str | None:
+    """None if the quasi-static batch pass gives what ``Estimator.update`` gives at three
+    samples (the largest torque, the middle, the last; each solved cold), else what differs.
+
+    The batch pass is a compiled fast path of the same solves; a chain it does not handle
+    (e.g. a free hinge) must not reach the report as if it were the estimator's answer.
+    """
+    if not d_idx.size:
+        return None
+    tq = daq.torque[d_idx]
+    finite = np.where(np.isfinite(tq), np.abs(tq), -np.inf)
+    picks = sorted({int(np.argmax(finite)), d_idx.size // 2, d_idx.size - 1})
+    for k in picks:
+        i = int(d_idx[k])
+        probe = make_estimator(fidelity=fidelity, mode="sensorless", **estimator_kwargs)
+        e = probe.update(
+            Sample(
+                int(daq.t_ns[i]), int(daq.seq[i]), float(tq[k]), None, math.nan, int(daq.status[i])
+            )
+        )
+        if bool(e.converged) != bool(converged[k]):
+            return (
+                f"at {float(tq[k]):.4g} N m: converged {bool(converged[k])} against "
+                f"{bool(e.converged)}"
+            )
+        if e.converged and not np.allclose(e.joint_angles, theta[k], atol=atol, rtol=0.0):
+            worst = float(np.max(np.abs(np.asarray(e.joint_angles) - theta[k])))
+            return f"at {float(tq[k]):.4g} N m its angles differ by up to {worst:.3g} rad"
+    return None
 
 
 # ====================================================================== comparisons
@@ -938,6 +1002,7 @@ def replay(
         )
     for r in runs:
         r.frem = frem_source
+        warnings.extend(f"{r.key}: {note}" for note in r.notes)
     angles: dict[str, AngleComparison] = {}
     forces: dict[str, ForceComparison] = {}
     tables: dict[str, TableVI] = {}
