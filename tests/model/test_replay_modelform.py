@@ -355,3 +355,20 @@ def test_the_shipped_fitted_frem_row_is_its_own_statics(tmp_path):
     assert all(r.success for r in solved)
     np.testing.assert_allclose(row.angles, np.mean([r.theta for r in solved], axis=0), atol=2e-5)
     assert row.angles[0] > 0.1  # the free hub turns: not the rest state
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="estimator defect (reported to the lead, issue 12): on the shipped free-hub fitted "
+    "chain (k_1 = 0) a solve warm-started from the rest state stays at rest for any torque; the "
+    "replay detects it and solves cold (test above), the live node does not",
+)
+def test_the_fitted_chain_leaves_the_rest_state_when_warm_started():
+    from finray_model.estimator import Estimator, EstimatorConfig, Sample
+
+    fitted = load_scene("load_cell_test_fitted")
+    cold = fitted.solve(0.4944)
+    est = Estimator.from_scene(fitted, EstimatorConfig(mode="sensorless"))
+    est.update(Sample(0, 0, 0.0))
+    warm = est.update(Sample(1, 1, 0.4944))
+    np.testing.assert_allclose(warm.joint_angles, cold.theta, atol=1e-6)
