@@ -357,13 +357,10 @@ def test_the_shipped_fitted_frem_row_is_its_own_statics(tmp_path):
     assert row.angles[0] > 0.1  # the free hub turns: not the rest state
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="estimator defect (reported to the lead, issue 12): on the shipped free-hub fitted "
-    "chain (k_1 = 0) a solve warm-started from the rest state stays at rest for any torque; the "
-    "replay detects it and solves cold (test above), the live node does not",
-)
 def test_the_fitted_chain_leaves_the_rest_state_when_warm_started():
+    """The shipped free-hub fitted chain (k_1 = 0) warm-started from rest follows the torque,
+    per sample and in the replay's batch pass (a hinge held at rest by a zero tangent row once
+    counted as converged: finray_model.frem.statics' convergence test)."""
     from finray_model.estimator import Estimator, EstimatorConfig, Sample
 
     fitted = load_scene("load_cell_test_fitted")
@@ -372,3 +369,8 @@ def test_the_fitted_chain_leaves_the_rest_state_when_warm_started():
     est.update(Sample(0, 0, 0.0))
     warm = est.update(Sample(1, 1, 0.4944))
     np.testing.assert_allclose(warm.joint_angles, cold.theta, atol=1e-6)
+    batch = Estimator.from_scene(fitted, EstimatorConfig(mode="sensorless")).sensorless_batch(
+        [0, 1_000_000, 2_000_000], [0, 1, 2], [0.0, 0.2, 0.4944]
+    )
+    assert batch.converged.all()
+    np.testing.assert_allclose(batch.theta[-1], cold.theta, atol=1e-6)
