@@ -89,7 +89,7 @@ class SerialLink:
     def __enter__(self) -> SerialLink:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
@@ -169,7 +169,7 @@ class SerialLink:
         if ser is None:
             raise DriverError(f"serial port {self.port} is not open")
         try:
-            data = ser.read(ser.in_waiting or 1)
+            data: bytes = ser.read(ser.in_waiting or 1)
         except (serial.SerialException, OSError, TypeError, AttributeError) as err:
             # TypeError/AttributeError: pyserial internals after a concurrent close()
             self._lost(err)

@@ -25,6 +25,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,6 +33,9 @@ from . import protocol as P
 from .calibration import Calibration, Measurement
 from .clock import ClockOffsetFilter
 from .errors import DriverError
+
+if TYPE_CHECKING:  # the session takes the link's counters, not the link
+    from .serial_link import LinkStats
 
 __all__ = ["STATUS_NAMES", "Diagnostics", "DriverSession", "LatencyStats", "LinkState", "Record"]
 
@@ -103,11 +107,11 @@ class LatencyStats:
     def count(self) -> int:
         return self._n
 
-    def percentiles(self, q=(50, 99, 100)) -> np.ndarray:
+    def percentiles(self, q: tuple[float, ...] = (50, 99, 100)) -> np.ndarray:
         """Percentiles [ns] of the buffered values (NaN when empty)."""
         if self._n == 0:
             return np.full(len(q), np.nan)
-        return np.percentile(self._buf[: self._n], q)
+        return np.asarray(np.percentile(self._buf[: self._n], q), dtype=np.float64)
 
     def values(self) -> np.ndarray:
         return self._buf[: self._n].copy()
@@ -331,7 +335,9 @@ class DriverSession:
                     self.command_timeouts += 1
 
     # ------------------------------------------------------------------ diagnostics
-    def diagnostics(self, now: float, port: str = "", link_stats=None) -> Diagnostics:
+    def diagnostics(
+        self, now: float, port: str = "", link_stats: LinkStats | None = None
+    ) -> Diagnostics:
         """Level, message and key values (rates over the time since the previous call)."""
         with self._lock:
             st = self.parser.stats.as_dict()

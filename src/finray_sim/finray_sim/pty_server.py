@@ -84,7 +84,7 @@ class SimRig:
         self,
         config: SimConfig | None = None,
         *,
-        link: str | os.PathLike | None = None,
+        link: str | os.PathLike[str] | None = None,
         plant: Plant | None = None,
     ) -> None:
         self.config = config or SimConfig()
@@ -245,7 +245,7 @@ class SimRig:
     def __enter__(self) -> SimRig:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     def plug(self) -> None:

@@ -103,7 +103,7 @@ class BoardSpec:
             "aruco:5x7:0.010:0.002[:DICT_4X4_50]"
         )
 
-    def grid_board(self):
+    def grid_board(self) -> cv2.aruco.GridBoard:
         return cv2.aruco.GridBoard(
             (self.cols, self.rows), self.square, self.separation, _aruco_dictionary(self.dictionary)
         )
@@ -142,17 +142,20 @@ def find_board(image: np.ndarray, board: BoardSpec) -> BoardObservation | None:
         obj = np.stack((ii.ravel(), jj.ravel()), axis=1).astype(float) * board.square
         return BoardObservation(corners.reshape(-1, 2).astype(float), obj)
     grid = board.grid_board()
-    found = ArucoMarkerDetector(board.dictionary, ids=grid.getIds().ravel().tolist()).detect(gray)
+    found = ArucoMarkerDetector(
+        board.dictionary, ids=np.asarray(grid.getIds()).ravel().tolist()
+    ).detect(gray)
     if len(found) < 2:
         return None
     assert found.corners is not None  # ArUco detections carry their corners
     marker_corners = [c.reshape(1, 4, 2).astype(np.float32) for c in found.corners]
     ids = found.ids.reshape(-1, 1).astype(np.int32)
-    obj, img = grid.matchImagePoints(marker_corners, ids)
-    if obj is None or len(obj) < 8:
+    obj_points, img_points = grid.matchImagePoints(marker_corners, ids)
+    if obj_points is None or len(obj_points) < 8:
         return None
     return BoardObservation(
-        np.asarray(img, float).reshape(-1, 2), np.asarray(obj, float).reshape(-1, 3)[:, :2]
+        np.asarray(img_points, float).reshape(-1, 2),
+        np.asarray(obj_points, float).reshape(-1, 3)[:, :2],
     )
 
 
@@ -189,7 +192,9 @@ def board_image(
     else:
         grid = board.grid_board()
         dictionary = grid.getDictionary()
-        for mid, corners in zip(grid.getIds().ravel(), grid.getObjPoints(), strict=True):
+        for mid, corners in zip(
+            np.asarray(grid.getIds()).ravel(), grid.getObjPoints(), strict=True
+        ):
             c = np.asarray(corners).reshape(-1, 3)
             u0, v0 = px(c[0, 0], c[0, 1])
             u1, v1 = px(c[2, 0], c[2, 1])

@@ -165,7 +165,7 @@ class BagSink:
         T = self.ts.types
         self._Time, self._Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
 
-    def _header(self, stamp_ns: int, frame_id: str):
+    def _header(self, stamp_ns: int, frame_id: str) -> Any:
         return self._Header(
             stamp=self._Time(
                 sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)

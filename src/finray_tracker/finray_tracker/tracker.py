@@ -25,7 +25,7 @@ from .angles import LinkAngles, MarkerLayout, default_config_dir, estimate_link_
 from .camera import CameraModel, PlaneHomography
 from .detect import ArucoMarkerDetector, Detections, DotDetector, DotParams, Roi
 from .errors import TrackerError
-from .ordering import MarkerTrack, OrderingParams
+from .ordering import MarkerTrack, OrderingParams, OrderingResult
 
 __all__ = ["FrameResult", "MarkerTracker", "TrackerConfig", "annotate"]
 
@@ -286,13 +286,19 @@ class MarkerTracker:
         self._last_visible = vis.copy()
         return self._result(idx, det, result, xy, full, t0)
 
-    def _order(self, det: Detections):
+    def _order(self, det: Detections) -> tuple[OrderingResult, np.ndarray]:
         xy = self.image_to_plane(det.uv) if len(det) else np.zeros((0, 2))
         ids = det.ids if self.layout.kind == "aruco" else None
         return self.track.update(xy, det.confidence, ids), xy
 
     def _result(
-        self, idx: int, det: Detections, result, xy: np.ndarray, full: bool, t0: float
+        self,
+        idx: int,
+        det: Detections,
+        result: OrderingResult,
+        xy: np.ndarray,
+        full: bool,
+        t0: float,
     ) -> FrameResult:
         M = self.layout.n_markers
         asg = result.assignment

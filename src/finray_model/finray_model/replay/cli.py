@@ -23,10 +23,17 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from finray_bag.errors import BagError
-from finray_model.estimator import FIDELITIES
+from finray_model.estimator import FIDELITIES, DynamicsConfig
 from finray_model.frem.loads import FremError
 from finray_model.frem_source import FREM_SOURCES, available_sources
 from finray_model.replay.errors import ReplayError
+
+#: The replay's default tolerances of the dynamic fidelities: an angle error of 1e-6 rad is 5000
+#: times below the tracker's 5e-3 rad; on the demo bag they move the estimates by < 1e-5 rad and
+#: < 0.01 N against the live node's (1e-5, 1e-9) and cut the full model's steps per noisy DAQ
+#: sample from ~17 to ~1.4 (benchmarks/results/replay_fidelities.md).
+REPLAY_DYNAMICS_RTOL = 1e-4
+REPLAY_DYNAMICS_ATOL = 1e-6
 
 __all__ = ["build_parser", "main", "run"]
 
@@ -130,6 +137,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="largest delay [s] between a camera frame and the DAQ sample it is fused into",
     )
     ap.add_argument(
+        "--dynamics-rtol",
+        type=float,
+        default=REPLAY_DYNAMICS_RTOL,
+        help="relative tolerance of the dynamic fidelities' integration between samples",
+    )
+    ap.add_argument(
+        "--dynamics-atol",
+        type=float,
+        default=REPLAY_DYNAMICS_ATOL,
+        help="absolute tolerance [rad] of the dynamic fidelities' integration between samples "
+        f"(the live node's: {DynamicsConfig().atol:g}; docs/replay.md)",
+    )
+    ap.add_argument(
         "--msg-dir",
         type=Path,
         default=None,
@@ -227,6 +247,7 @@ def run(opts: argparse.Namespace, out=None) -> int:
             )
         results = []
         streams = None
+        dynamics = DynamicsConfig(rtol=opts.dynamics_rtol, atol=opts.dynamics_atol)
         for i, frem in enumerate(frems):
             # the first replay() reads the streams itself: its real-time factor counts reading
             # the bag too; the others reuse them
@@ -244,6 +265,7 @@ def run(opts: argparse.Namespace, out=None) -> int:
                     "torque_sigma": opts.torque_sigma,
                     "tracker_sigma": opts.tracker_sigma,
                     "max_tracker_age": opts.max_tracker_age,
+                    "dynamics": dynamics,
                 },
                 streams=streams,
                 frem_source=frem.source,

@@ -16,6 +16,7 @@ Files written into the output directory (:data:`REPORT_FILES`):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -111,7 +112,7 @@ def _model_form_dict(mf: ModelForm, res: ReplayResult) -> dict[str, Any]:
     }
 
 
-def summary_dict(res: ReplayResult) -> dict:
+def summary_dict(res: ReplayResult) -> dict[str, Any]:
     """Every number of the report, JSON-ready."""
     s = res.streams
     out: dict[str, Any] = {
@@ -440,7 +441,7 @@ def _model_form_section(res: ReplayResult, mf: ModelForm | None) -> list[str]:
     return L
 
 
-def _thin(t: np.ndarray, *ys: np.ndarray, limit: int = 4000):
+def _thin(t: np.ndarray, *ys: np.ndarray, limit: int = 4000) -> tuple[np.ndarray, ...]:
     """Every k-th point so that a line has at most ``limit`` points (plots only)."""
     k = max(1, int(math.ceil(len(t) / limit)))
     return (t[::k], *(y[::k] for y in ys))
@@ -455,8 +456,8 @@ def _plots(res: ReplayResult, out: Path) -> list[Path]:
     s = res.streams
     t0 = s.daq.t_ns[0]
 
-    def sec(t):
-        return (np.asarray(t) - t0) * 1e-9
+    def sec(t: np.ndarray) -> np.ndarray:
+        return np.asarray((np.asarray(t) - t0) * 1e-9, dtype=np.float64)
 
     files = []
     n = res.runs[0].theta.shape[1] if res.runs else 0
@@ -588,6 +589,13 @@ def _model_form_plot(res: ReplayResult, path: Path, plt: Any) -> Path:
     return path
 
 
+def _json_value(value: Any) -> Any:
+    """JSON form of the option objects a summary carries (config dataclasses)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    raise TypeError(f"summary: {type(value).__name__} is not JSON serialisable")
+
+
 def write_report(res: ReplayResult, out_dir: str | Path, *, plots: bool = True) -> dict[str, Path]:
     """Write report.md, summary.json and (``plots``) the PNGs into ``out_dir`` (created if
     needed)."""
@@ -597,7 +605,9 @@ def write_report(res: ReplayResult, out_dir: str | Path, *, plots: bool = True) 
     if plots:
         for p in _plots(res, out):
             files[p.name] = p
-    (out / "summary.json").write_text(json.dumps(summary_dict(res), indent=2), encoding="utf-8")
+    (out / "summary.json").write_text(
+        json.dumps(summary_dict(res), indent=2, default=_json_value), encoding="utf-8"
+    )
     files["summary.json"] = out / "summary.json"
     (out / "report.md").write_text(markdown(res, plots=plots), encoding="utf-8")
     files["report.md"] = out / "report.md"

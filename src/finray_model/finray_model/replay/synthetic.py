@@ -25,7 +25,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from finray_bag.typestore import suite_typestore
 from finray_model.convert import joint_names, stamp_fields, to_rosbags
 from finray_model.frem.loads import MotorTorque
-from finray_model.frem.statics import StaticProblem
+from finray_model.frem.statics import EquilibriumResult, StaticProblem
 from finray_model.replay.errors import ReplayError
 
 __all__ = ["SyntheticTruth", "torque_profile", "write_synthetic_bag"]
@@ -106,7 +106,7 @@ def write_synthetic_bag(
     )
     topics = all_topics if topics is None else tuple(topics)
 
-    def solve(tau: float, warm=None):
+    def solve(tau: float, warm: EquilibriumResult | None = None) -> EquilibriumResult:
         res = problem.solve(tau, warm_start=warm) if warm is not None else problem.solve(tau)
         if not res.success:
             res = problem.solve(tau)
@@ -148,7 +148,7 @@ def write_synthetic_bag(
         meas[:, j - 1] = np.nan
     sig = np.full(n, angle_noise if angle_noise > 0 else 1e-3)
 
-    events: list[tuple[int, str, dict]] = []
+    events: list[tuple[int, str, dict[str, Any]]] = []
     for i in range(S):
         hdr = {"stamp": stamp_fields(int(t_ns[i])), "frame_id": "finray_motor"}
         if "/finray/daq" in topics:
