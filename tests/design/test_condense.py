@@ -116,8 +116,9 @@ def test_plate_torque_is_the_contact_moment() -> None:
 
 def test_fitted_scenes_regenerate_on_a_coarse_mesh(tmp_path: Path) -> None:
     """The CLI's code path (write_fitted_scenes) on a coarse mesh and a short fit: both files
-    load and solve in finray_model; the coupled one is refused by the estimator, clearly."""
+    load and solve in finray_model; the coupled one is refused by the dynamic estimator, clearly."""
     from finray_design.study_cli import write_fitted_scenes
+    from finray_model.estimator.config import EstimatorConfig
     from finray_model.estimator.core import Estimator
     from finray_model.estimator.errors import EstimatorError
     from finray_model.frem.scene import load_scene
@@ -140,8 +141,8 @@ def test_fitted_scenes_regenerate_on_a_coarse_mesh(tmp_path: Path) -> None:
         assert res.success and res.in_contact
     scene = load_scene(coupled)
     assert scene.chain.coupled and scene.chain.stiffness[0] == 0.0
-    with pytest.raises(EstimatorError, match="coupled"):
-        Estimator(scene.chain, [*scene.loads, *scene.contacts])
+    with pytest.raises(EstimatorError, match="coupled"):  # quasi-static only
+        Estimator(scene.chain, [*scene.loads, *scene.contacts], EstimatorConfig("first_order"))
     assert (tmp_path / "frem_coupled.png").stat().st_size > 0
     text = (tmp_path / "frem_coupled.md").read_text()
     assert "FREM coupled fitted" in text and "FREM paper (Table V)" in text

@@ -186,5 +186,9 @@ def test_paths_that_take_a_diagonal_k_refuse_a_coupled_chain():
         ChainStatics(chain, [MotorTorque(0.1)])
     with pytest.raises(DynamicsError, match="quasi-static solver"):
         FingerDynamics(chain, motor=0.1)
-    with pytest.raises(EstimatorError, match="coupled"):
-        Estimator(chain, [PlaneContact(5, 0.005, (0.048, 0.0), (0.0, -1.0))])
+    from finray_model.estimator.config import EstimatorConfig
+
+    plane = PlaneContact(5, 0.005, (0.048, 0.0), (0.0, -1.0))
+    for cfg in (EstimatorConfig(fidelity="first_order"), EstimatorConfig(mode="fused")):
+        with pytest.raises(EstimatorError, match="coupled"):
+            Estimator(chain, [plane], cfg)

@@ -24,6 +24,7 @@ from finray_model.frem.statics import STATUS_MESSAGES, EquilibriumResult, Static
 
 from . import kernels
 from .config import EstimatorConfig, StaticSolverConfig
+from .coupled import check_coupled, coupled_torque_sensitivity
 from .dynamic import DynamicModel
 from .errors import EstimatorError
 from .fused import fuse, fuse_core, warmup_fused
@@ -71,18 +72,19 @@ class Estimator:
         scene_name: str = "",
         layout: str = "paper",
     ) -> None:
-        if chain.coupled:  # the compiled estimator paths take diag(k) (docs/frem_coupled.md)
-            raise EstimatorError(
-                "the estimator takes the paper's diagonal joint stiffness; this chain has a "
-                "coupled stiffness_matrix or motor_vector (use frem.statics, or the diagonal "
-                "fitted scene)"
-            )
+        #: notes on how this estimator runs (the model node logs them): a coupled chain's routing
+        self.notes: list[str] = []
+        self.coupled = bool(chain.coupled)
+        if self.coupled:
+            self.notes.append(check_coupled(config))
         self.config = config
         self.chain = chain
         self.scene_name = scene_name
         self.layout = layout
         self.fidelity = config.fidelity
         self.mode = config.mode
+        #: whether tracker frames are fused (mode auto or fused; never for a coupled chain)
+        self._fuses = self.mode != "sensorless" and not self.coupled
         self.max_tracker_age_ns = int(config.max_tracker_age * 1e9)
         self.loads = [ld for ld in loads if not isinstance(ld, MotorTorque)]
         solver = config.solver if config.solver is not None else StaticSolverConfig()
@@ -104,7 +106,11 @@ class Estimator:
         self._contact_index = -1
         # a dynamic estimate's contact-force sigma (no torque sensitivity: NaN with contacts)
         self._row_sigma = math.nan if self.contacts else 0.0
-        packed = kernels.packed_tables(self.problem) if self.fidelity == "quasi_static" else None
+        packed = (
+            kernels.packed_tables(self.problem)
+            if self.fidelity == "quasi_static" and not self.coupled
+            else None
+        )  # a coupled chain: StaticProblem.solve per sample (the compiled path takes diag(k))
         # the compiled single-sample path (see _CompiledScene)
         self._one: _CompiledScene | None = (
             None
@@ -202,7 +208,7 @@ class Estimator:
         first update of each kind would pay for the loading.  Call this before timing.
         """
         kernels.warmup_batch()
-        packed = kernels.packed_tables(self.problem)
+        packed = None if self.coupled else kernels.packed_tables(self.problem)
         n, nc = self._n, len(self.contacts)
         theta = np.zeros(n)
         if packed is not None:
@@ -298,6 +304,11 @@ class Estimator:
         _, T, G, _ = self.problem.residual(
             res.theta, res.multipliers, res.active, motor_torque=res.motor_torque
         )
+        if self.coupled:  # dR/dtau = -b, not -e_1
+            return (
+                coupled_torque_sensitivity(T, G, res.active, self.chain.motor_generalised_force)
+                * self.config.torque_sigma
+            )
         return kernels.torque_sensitivity(T, G, res.active) * self.config.torque_sigma
 
     # ------------------------------------------------------------------ the update
@@ -310,7 +321,7 @@ class Estimator:
             return self._failed(sample, t0, "motor torque is not finite")
         if sample.status & self.config.invalid_status:
             problems.append(f"DAQ status {sample.status:#x} marks the torque unusable")
-        usable = self._tracked_usable(sample) if self.mode != "sensorless" else None
+        usable = self._tracked_usable(sample) if self._fuses else None
         if self.mode == "fused" and usable is None:
             problems.append("no fresh tracked angles to fuse")
 
@@ -458,7 +469,9 @@ class Estimator:
         OK = np.zeros(S, dtype=np.bool_)
         sigma = np.full(S, np.nan)
         prob = self.problem
-        packed = kernels.packed_tables(prob)
+        # a coupled chain: every sample through StaticProblem.solve as update (warm_run takes
+        # diag(k)); ~5 us a sample compiled, the per-sample solve's cost otherwise
+        packed = None if self.coupled else kernels.packed_tables(prob)
         table = np.zeros((0, 6))
         if packed is not None:
             kernels.warmup_batch()

@@ -203,6 +203,12 @@ def fuse(
         max_iter: Gauss-Newton iterations allowed (over all active-set changes).
         max_step: largest change of any angle per iteration [rad].
     """
+    if problem.chain.coupled:  # fuse_core and fuse_python take diag(k) and the motor on joint 1
+        raise EstimatorError(
+            "the fused estimate takes the paper's diagonal joint stiffness with the motor on "
+            "joint 1; this chain has a coupled stiffness_matrix or motor_vector "
+            "(docs/frem_coupled.md): estimate it sensorless"
+        )
     n = problem.chain.n
     tracked = np.ascontiguousarray(tracked, dtype=float)
     wt = np.where(np.isfinite(tracked), 1.0 / np.asarray(sigma, dtype=float), 0.0)
