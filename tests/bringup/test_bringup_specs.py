@@ -164,6 +164,7 @@ def _scene_without_fitted(d: Path) -> Path:
 
     spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
     spec.pop("fitted", None)
+    spec.pop("fitted_coupled", None)
     (d / "plain.yaml").write_text(yaml.safe_dump(spec))
     return d / "plain.yaml"
 

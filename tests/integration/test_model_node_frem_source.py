@@ -43,6 +43,7 @@ def _node(*params: str) -> list[str]:
 
 def _scenes(d):
     spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    spec.pop("fitted_coupled", None)  # not beside this copy
     (d / "base.yaml").write_text(yaml.safe_dump(dict(spec, fitted="stiff.yaml")))
     stiff = dict(spec, name="stiff")
     stiff["chain"] = dict(spec["chain"], stiffness={"law": "parabolic", "k1": 0.897 * SCALE})

@@ -180,6 +180,7 @@ def _fitted_scene(d: Path) -> Path:
     from finray_model.frem.scene import SCENE_DIR
 
     spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    spec.pop("fitted_coupled", None)  # not beside this copy
     (d / "base.yaml").write_text(yaml.safe_dump(dict(spec, fitted="stiff.yaml")))
     stiff = dict(spec, name="stiff")
     stiff["chain"] = dict(spec["chain"], stiffness={"law": "parabolic", "k1": 0.897 * 1.5})
@@ -246,5 +247,28 @@ def _scene_without_fitted(d: Path) -> Path:
 
     spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
     spec.pop("fitted", None)
+    spec.pop("fitted_coupled", None)
     (d / "plain.yaml").write_text(yaml.safe_dump(spec))
     return d / "plain.yaml"
+
+
+def test_every_shipped_frem_source_by_default_with_the_coupled_row(bag, tmp_path, capsys):
+    """load_cell_test names its diagonal and its coupled fitted FREM: the default replay runs
+    all three sources; the coupled one quasi-static only (its first-order pass is skipped with
+    a warning, not an error), and alone without a quasi-static fidelity it is one line, exit 2."""
+    path, _ = bag
+    out = tmp_path / "rep"
+    args = [str(path), "--out", str(out), "--no-progress", "--no-plots", "--no-fused"]
+    assert main([*args, "--fidelity", "quasi_static", "first_order", "--every", "10"]) == 0
+    printed = capsys.readouterr().out
+    assert "coupled:quasi_static/sensorless" in printed
+    assert "coupled:first_order/sensorless: skipped" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["model_form"]["rows"]) == ["scene", "fitted", "coupled"]
+    assert "coupled:first_order/sensorless" not in summary["runs"]
+    assert "fitted:first_order/sensorless" in summary["runs"]
+    report = (out / "report.md").read_text()
+    assert "FREM (coupled, fitted from the structure)" in report
+    rc = main([*args, "--force", "--fidelity", "first_order", "--frem-source", "coupled"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "quasi_static only" in err

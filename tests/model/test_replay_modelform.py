@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from finray_bag.reader import open_bag
+from finray_model.frem.errors import SceneError
 from finray_model.frem.scene import SCENE_DIR, load_scene
 from finray_model.frem.statics import StaticProblem
 from finray_model.frem_source import FremSourceError, available_sources, load_frem_source
@@ -36,6 +37,7 @@ def _write_scenes(d: Path, *, truth_extra: list | None = None) -> tuple[Path, Pa
     stiffness x SCALE); ``truth_extra`` loads go into truth.yaml (the bag's finger)."""
     spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
     base = dict(spec, fitted="stiff.yaml", structure={"design": "paper_optimum"})
+    base.pop("fitted_coupled")  # the shipped coupled file is not beside these scenes
     (d / "base.yaml").write_text(yaml.safe_dump(base))
     stiff = dict(spec, name="stiff")
     stiff["chain"] = dict(spec["chain"], stiffness={"law": "parabolic", "k1": 0.897 * SCALE})
@@ -289,7 +291,10 @@ def test_the_shipped_load_cell_scene_offers_its_fitted_frem():
     """load_cell_test names load_cell_test_fitted.yaml (finray-design fit-frem), which loads
     with the same number of joints and the same plate contact."""
     scene = load_scene("load_cell_test")
-    assert available_sources(scene) == ("scene", "fitted")
+    assert available_sources(scene) == ("scene", "fitted", "coupled")
+    coupled = load_frem_source("load_cell_test", "coupled")
+    assert coupled.path == SCENE_DIR / "load_cell_test_fitted_coupled.yaml"
+    assert coupled.scene.chain.coupled and coupled.label.startswith("FREM (coupled")
     frem = load_frem_source("load_cell_test", "fitted")
     assert frem.path == SCENE_DIR / "load_cell_test_fitted.yaml"
     assert frem.scene.chain.n == scene.chain.n == 8
@@ -374,3 +379,52 @@ def test_the_fitted_chain_leaves_the_rest_state_when_warm_started():
     )
     assert batch.converged.all()
     np.testing.assert_allclose(batch.theta[-1], cold.theta, atol=1e-6)
+
+
+def test_the_shipped_coupled_frem_row_is_its_own_statics(tmp_path):
+    """The coupled source's model-form row is the coupled scene solved directly (StaticProblem,
+    cold) at the hold's torques; its dynamic and fused passes are skipped with a warning."""
+    scene = load_scene("load_cell_test")
+    truth = write_synthetic_bag(tmp_path / "bag", scene, duration=1.0, daq_rate=250.0)
+    frem = load_frem_source(scene, "coupled")
+    with open_bag(tmp_path / "bag") as bag:
+        res = A.replay(
+            bag, frem.scene, fidelities=("quasi_static", "first_order"), frem_source="coupled"
+        )
+    assert [r.key for r in res.runs] == ["coupled:quasi_static/sensorless"]
+    assert any("coupled:first_order/sensorless: skipped" in w for w in res.warnings)
+    assert any("coupled:quasi_static/fused: skipped" in w for w in res.warnings)
+    (row,) = model_form(res).rows
+    assert row.label == "FREM (coupled, fitted from the structure)"
+    coupled = load_scene("load_cell_test_fitted_coupled")
+    problem = StaticProblem(coupled.chain, list(coupled.contacts), rtol=1e-12, atol=1e-14)
+    tau_f, frames = _hold(truth.frame_t_ns, truth)
+    solved = [problem.solve(t) for t in tau_f[frames]]
+    assert all(r.success for r in solved)
+    np.testing.assert_allclose(row.angles, np.mean([r.theta for r in solved], axis=0), atol=2e-5)
+    assert row.angles[0] > 0.1  # the free hub turns: not the rest state
+    diagonal = load_scene("load_cell_test_fitted").solve(float(np.mean(tau_f[frames])))
+    assert np.max(np.abs(row.angles - diagonal.theta)) > 0.05  # not the diagonal chain's answer
+
+
+def test_a_coupled_source_without_a_quasi_static_pass_is_refused(tmp_path):
+    scene = load_scene("load_cell_test")
+    write_synthetic_bag(tmp_path / "bag", scene, duration=0.2, daq_rate=250.0)
+    frem = load_frem_source(scene, "coupled")
+    with open_bag(tmp_path / "bag") as bag, pytest.raises(A.ReplayError, match="quasi_static"):
+        A.replay(bag, frem.scene, fidelities=("first_order",), frem_source="coupled")
+
+
+def test_fitted_coupled_key_is_type_checked(tmp_path):
+    spec = yaml.safe_load((SCENE_DIR / "load_cell_test.yaml").read_text())
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(spec, fitted_coupled=3)))
+    with pytest.raises(SceneError, match="fitted_coupled must be a file name"):
+        load_scene(tmp_path / "bad.yaml")
+    (tmp_path / "gone.yaml").write_text(yaml.safe_dump(dict(spec, fitted_coupled="nope.yaml")))
+    with pytest.raises(FremSourceError, match=r"nope\.yaml"):
+        load_frem_source(tmp_path / "gone.yaml", "coupled")
+    del spec["fitted_coupled"]
+    (tmp_path / "none.yaml").write_text(yaml.safe_dump(spec))
+    assert available_sources(load_scene(tmp_path / "none.yaml")) == ("scene", "fitted")
+    with pytest.raises(FremSourceError, match="fitted_coupled:"):
+        load_frem_source(tmp_path / "none.yaml", "coupled")

@@ -32,6 +32,6 @@ structure:
   material: {youngs_modulus: 54.8e+6}   # (YAML 1.1 floats need the exponent sign)
   contact: {type: plate, x: 0.048}
 # The FREM parameters fitted from that structure by `finray-design fit-frem` (docs/frem_coupled.md;
-# diagonal k: every fidelity takes it; the coupled-K variant, quasi-static only:
-# load_cell_test_fitted_coupled.yaml).
+# diagonal k: every fidelity takes it; `fitted_coupled`: the coupled-K variant, quasi-static only).
 fitted: load_cell_test_fitted.yaml
+fitted_coupled: load_cell_test_fitted_coupled.yaml

@@ -48,6 +48,8 @@ Schema (SI units; links/joints 1-based; every key optional unless marked)::
     fitted: load_cell_test_fitted.yaml   # optional: FREM parameters fitted from that structure
                                      #   (a file name, relative to the scene's directory;
                                      #   written by `finray-design fit-frem`)
+    fitted_coupled: load_cell_test_fitted_coupled.yaml   # optional: the same with a coupled
+                                     #   joint stiffness K (quasi-static only; same rules)
 
 A ``chain.rod`` chain knows its layout (``Scene.layout``) and how much of the motor torque reaches
 joint 1 (``Scene.motor_gain``: the paper layout lumps a compliant base in series with the first
@@ -186,6 +188,7 @@ class Scene:
     spec: Mapping[str, Any] | None = None
     structure: Mapping[str, Any] | None = None
     fitted: str | None = None
+    fitted_coupled: str | None = None
 
     def fitted_path(self) -> Path | None:
         """The file ``fitted`` names (relative to the scene's directory), or None."""
@@ -410,6 +413,7 @@ def scene_from_mapping(
         "experiment",
         "structure",
         "fitted",
+        "fitted_coupled",
     }
     unknown = set(data) - known
     if unknown:
@@ -433,6 +437,11 @@ def scene_from_mapping(
     fitted = data.get("fitted")
     if fitted is not None and (not isinstance(fitted, str) or not fitted.strip()):
         raise SceneError(f"{where}: fitted must be a file name, got {fitted!r}")
+    fitted_coupled = data.get("fitted_coupled")
+    if fitted_coupled is not None and (
+        not isinstance(fitted_coupled, str) or not fitted_coupled.strip()
+    ):
+        raise SceneError(f"{where}: fitted_coupled must be a file name, got {fitted_coupled!r}")
     loads, contacts = [], []
     try:
         for i, d in enumerate(data.get("loads") or []):
@@ -475,6 +484,7 @@ def scene_from_mapping(
         data,
         dict(structure) if structure is not None else None,
         fitted,
+        fitted_coupled,
     )
     scene.problem()  # validate every option and load against the chain now
     return scene

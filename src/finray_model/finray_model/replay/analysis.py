@@ -948,13 +948,34 @@ def replay(
         table_window: "peak" or "all" (see :func:`table_vi`).
         estimator_options: fields of the :class:`EstimatorConfig` the estimators are built with.
         streams: the bag's streams, when already read (:func:`read_streams`).
-        frem_source: where ``scene``'s FREM parameters came from ("scene" or "fitted",
-            finray_model.frem_source): recorded in each run (its key is prefixed ``fitted:``).
+        frem_source: where ``scene``'s FREM parameters came from ("scene", "fitted" or
+            "coupled", finray_model.frem_source): recorded in each run (its key is prefixed
+            ``fitted:``, ``coupled:``).
+
+    A scene with a coupled joint stiffness (docs/frem_coupled.md) runs only the sensorless
+    quasi-static pass: the other fidelities and the fused pass are skipped with a warning.
+
+    Raises:
+        ReplayError: an unknown fidelity; a coupled scene with no quasi-static fidelity asked.
     """
     fidelities = list(fidelities)
     for f in fidelities:
         if f not in FIDELITIES:
             raise ReplayError(f"unknown fidelity {f!r}; choose from {FIDELITIES}")
+    skipped: list[str] = []
+    if scene.chain.coupled:  # the estimator takes K in the sensorless quasi-static pass only
+        prefix = "" if frem_source == "scene" else f"{frem_source}:"
+        why = "skipped: the coupled joint stiffness runs quasi-static sensorless only"
+        skipped = [f"{prefix}{f}/sensorless: {why}" for f in fidelities if f != "quasi_static"]
+        fidelities = [f for f in fidelities if f == "quasi_static"]
+        if not fidelities:
+            raise ReplayError(
+                f"scene {getattr(scene, 'name', '')} has a coupled joint stiffness: it runs "
+                "the quasi_static fidelity only"
+            )
+        if fused:
+            skipped.append(f"{prefix}quasi_static/fused: {why}")
+            fused = False
     opts = dict(estimator_options or {})
     config = EstimatorConfig(**opts)
     # numba loads its compiled kernels once per process (per argument types): not part of the timing
@@ -965,7 +986,7 @@ def replay(
     if streams is None:
         streams = read_streams(bag, n_joints=n, progress=progress)
     t_read = time.perf_counter() - t_start
-    warnings = list(bag.warnings) + list(streams.warnings)
+    warnings = list(bag.warnings) + list(streams.warnings) + skipped
     if streams.tracker is not None and streams.tracker.theta.shape[1] != n:
         warnings.append(
             f"tracker has {streams.tracker.theta.shape[1]} angles, the scene {n} joints"

@@ -62,8 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SRC",
         help="FREM parameter sources to run the estimator with, once each: 'scene' (the scene "
-        "as written: the parabolic law) and/or 'fitted' (the scene's 'fitted:' file, fitted from "
-        "its structure); default: both when the scene names a fitted file, else scene",
+        "as written: the parabolic law), 'fitted' (the scene's 'fitted:' file, fitted from "
+        "its structure) and/or 'coupled' (its 'fitted_coupled:' file: coupled joint stiffness, "
+        "quasi_static only); default: every source the scene names",
     )
     ap.add_argument(
         "--truth",
@@ -239,6 +240,16 @@ def run(opts: argparse.Namespace, out=None) -> int:
         scene, note = _scene(opts.scene, recorded)
         sources = list(dict.fromkeys(opts.frem_source or available_sources(scene)))
         frems = [load_frem_source(scene, src) for src in sources]  # fail before any work
+        skipped = []
+        if "quasi_static" not in fidelities:  # a coupled chain runs quasi-static only
+            skipped = [f for f in frems if f.scene.chain.coupled]
+            frems = [f for f in frems if not f.scene.chain.coupled]
+            if not frems:
+                raise ReplayError(
+                    "the FREM sources asked for ("
+                    + ", ".join(f.source for f in skipped)
+                    + ") have a coupled joint stiffness: they run --fidelity quasi_static only"
+                )
         joints = {f.source: f.scene.chain.n for f in frems}
         if len(set(joints.values())) > 1:
             raise ReplayError(
@@ -274,6 +285,11 @@ def run(opts: argparse.Namespace, out=None) -> int:
             results.append(res)
         result = merge_results(results)
         result.options["truth"] = opts.truth
+        for f in skipped:
+            result.warnings.append(
+                f"FREM source {f.source} skipped: its coupled joint stiffness runs quasi_static "
+                "only"
+            )
         if note:
             result.streams.warnings.append(note)
             result.warnings.append(note)
