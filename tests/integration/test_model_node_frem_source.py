@@ -123,3 +123,68 @@ def test_fitted_source_without_a_fitted_file_exits_with_one_line(ros_env, tmp_pa
     assert out.returncode == 2, out
     assert "names no fitted FREM (no 'fitted:' key)" in out.stderr
     assert "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0, out.stderr
+
+
+def test_coupled_source_estimates_with_the_coupled_chain_and_says_so(ros_env, tmp_path):
+    """frem_source:=coupled on the shipped load-cell scene: the node estimates with the coupled
+    fitted chain (an independent cold StaticProblem solve of that file), quasi-static and
+    sensorless, and its log says so."""
+    log_path = tmp_path / "node.log"
+    rclpy.init()
+    h = Harness()
+    proc = None
+    try:
+        with log_path.open("w") as log:
+            proc = subprocess.Popen(
+                _node("scene:=load_cell_test", "frem_source:=coupled"),
+                env=ros_env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+        up = h.spin_until(
+            lambda: (
+                proc.poll() is not None
+                or (
+                    h.pub_daq.get_subscription_count() > 0
+                    and h.node.count_publishers("/finray/model/estimate") > 0
+                )
+            ),
+            120.0,
+        )
+        assert up and proc.poll() is None, log_path.read_text()
+        tau = 0.4944
+        est, _js, _wr = h.exchange(h.daq(1, 5 * NS, tau))
+        coupled = load_scene(SCENE_DIR / "load_cell_test_fitted_coupled.yaml")
+        ref = StaticProblem(
+            coupled.chain, [MotorTorque(tau), *coupled.contacts], rtol=1e-12, atol=1e-14
+        ).solve()
+        assert ref.success, ref.message
+        assert est.valid and est.scene == coupled.name
+        assert est.fidelity == "quasi_static" and est.source == "sensorless"
+        np.testing.assert_allclose(est.joint_angles, ref.theta, atol=1e-9)
+        assert est.contact_force.y == pytest.approx(ref.contact_forces[0][1], rel=1e-8)
+        # the diagonal fitted chain at the same torque takes another shape
+        diag = load_scene("load_cell_test_fitted").solve(tau)
+        assert np.max(np.abs(np.asarray(est.joint_angles) - diag.theta)) > 0.05
+        text = log_path.read_text()
+        assert "FREM source coupled (FREM (coupled, fitted from the structure))" in text, text
+        assert "coupled stiffness K" in text and "StaticProblem.solve per sample" in text
+    finally:
+        h.close()
+        rclpy.try_shutdown()
+        if proc is not None:
+            stop_process(proc)
+
+
+def test_coupled_source_with_a_dynamic_fidelity_exits_with_one_line(ros_env):
+    out = subprocess.run(
+        _node("scene:=load_cell_test", "frem_source:=coupled", "fidelity:=first_order"),
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert out.returncode == 2, out
+    assert "takes the quasi_static fidelity only, not first_order" in out.stderr
+    assert "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0, out.stderr

@@ -71,7 +71,7 @@ class SuiteOptions:
     seed: int | None = None
     cpu_dma_latency: int = -1  # the model node's PM QoS request [us]; -1: none (docs/realtime.md)
     realtime_priority: int = 0  # the model node's SCHED_FIFO priority; 0: normal scheduling
-    frem_source: str = "scene"  # the model node's FREM parameters: scene | fitted
+    frem_source: str = "scene"  # the model node's FREM parameters: scene | fitted | coupled
 
 
 def config_file(name: str) -> Path:
@@ -249,7 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=FREM_SOURCES,
         default="scene",
         help="where the model node's FREM parameters come from: 'scene' (as written: the "
-        "parabolic law) or 'fitted' (the scene's 'fitted:' file, fitted from its structure)",
+        "parabolic law), 'fitted' (the scene's 'fitted:' file, fitted from its structure) or "
+        "'coupled' (its 'fitted_coupled:' file: coupled joint stiffness, quasi-static only)",
     )
     p.add_argument(
         "--plant",

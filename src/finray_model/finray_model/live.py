@@ -113,6 +113,8 @@ class LiveEstimator:
             raise EstimatorError(f"motor_gain must be finite and > 0, got {motor_gain!r}")
         self.inner = inner
         self.chain = chain
+        #: how the inner estimator runs (Estimator.notes: a coupled chain's routing)
+        self.notes = list(inner.notes)
         self.solved_joints = ns
         self.motor_gain = float(motor_gain)
         self._tail = float(chain.lengths[ns:].sum())
@@ -392,6 +394,8 @@ def build_live_model(
             f"({'K theta = 0' if model == 'quasi_static' else 'they decay from rest'}), reported "
             f"as 0"
         )
+    elif sc.chain.coupled:
+        reasons["truncation"].append("none: the coupled joint stiffness turns every joint")
     elif model == "full_dynamics":
         reasons["truncation"].append(
             "none: the distal links carry their own inertial load in the full dynamics"
@@ -425,6 +429,10 @@ def build_live_model(
                 "the scene lists no tracked_angles input: estimates without fresh "
                 "tracked angles are marked not valid"
             )
+    if mode_used == "auto" and sc.chain.coupled:
+        reasons["mode"].append(
+            "coupled joint stiffness: sensorless only (the fused estimate takes diag(k))"
+        )
     if mode_used != "sensorless" and model != "quasi_static":
         reasons["mode"].append("fused estimates are quasi-static whatever the fidelity")
     if tracked and solved < n and mode_used != "sensorless":
@@ -677,6 +685,17 @@ def _operating_point(dyn, sc: Scene, where: str, reasons: dict) -> tuple[np.ndar
 def _choose_fidelity(
     sc: Scene, exp: Experiment, tol: float, fidelity: str, where: str, reasons: dict
 ):
+    if sc.chain.coupled:  # no dynamic model takes K (docs/frem_coupled.md): statics, all joints
+        if fidelity not in ("auto", "quasi_static"):
+            raise EstimatorError(
+                f"{where}: a coupled joint stiffness takes the quasi_static fidelity only, not "
+                f"{fidelity}"
+            )
+        reasons["fidelity"].append(
+            "coupled joint stiffness: quasi-static (the dynamic models take diag(k)); every "
+            "joint solved (coupled joints turn without a load of their own)"
+        )
+        return FidelityChoice("quasi_static", sc.chain.n, sc.chain.n, tuple(reasons["fidelity"]))
     dyn = _dynamics(sc, exp)
     if fidelity != "auto":
         fc = FidelityChoice.forced(dyn, fidelity)

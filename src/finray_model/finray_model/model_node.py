@@ -21,9 +21,11 @@ on the development VM depends on them (benchmarks/results/model_node.md).
 
 The scene (YAML) chooses the model (finray_model.live); what was chosen and why is logged at
 start-up.  ``frem_source`` picks where the FREM's parameters come from (finray_model.frem_source):
-``scene`` (as written: the paper's parabolic law) or ``fitted`` (the scene named by the scene's
-``fitted:`` key, fitted from its structure); the source, its file and the chain's stiffness are
-logged and reported in /diagnostics (``frem_source``, ``frem_scene_file``, ``frem_stiffness``).
+``scene`` (as written: the paper's parabolic law), ``fitted`` (the scene named by the scene's
+``fitted:`` key, fitted from its structure) or ``coupled`` (its ``fitted_coupled:`` key: a
+coupled joint stiffness, fidelity quasi_static only, sensorless); the source, its file and the
+chain's stiffness are logged and reported in /diagnostics (``frem_source``, ``frem_scene_file``,
+``frem_stiffness``).
 The three output messages are allocated once and refilled per sample (the same fields
 as finray_model.convert's estimate_to_fields / joint_state_fields / wrench_fields, without the
 per-sample dicts and message construction), and only to topics with subscribers (counted at 1 Hz
@@ -58,7 +60,13 @@ from finray_model.convert import joint_names, sample_from_daq, tracked_from_join
 from finray_model.estimator import TrackedAngles
 from finray_model.estimator.types import FIDELITIES, MODES
 from finray_model.frem.loads import FremError
-from finray_model.frem_source import FREM_SOURCES, load_frem_source, stiffness_summary
+from finray_model.frem_source import (
+    FREM_SOURCES,
+    QUASI_STATIC_ONLY,
+    check_fidelity,
+    load_frem_source,
+    stiffness_summary,
+)
 from finray_model.health import EstimatorHealth
 from finray_model.live import build_live_model, contact_moment
 from finray_model.realtime import RealtimeSettings
@@ -165,7 +173,8 @@ class ModelNode(Node):
             "scene",
             "where the FREM's parameters come from: scene (the scene as written, the paper's "
             "parabolic law) | fitted (the scene named by its 'fitted:' key, fitted from the "
-            "structure by finray-design fit-frem)",
+            "structure by finray-design fit-frem) | coupled (its 'fitted_coupled:' key: coupled "
+            "joint stiffness, fidelity quasi_static only)",
             check=one_of(FREM_SOURCES),
         )
         p("use_tracker", True, "subscribe to the tracker's link angles")
@@ -225,16 +234,20 @@ class ModelNode(Node):
 
         frem = load_frem_source(get("scene"), get("frem_source"))
         self.frem_source = frem
+        fidelity = get("fidelity")
+        if frem.source in QUASI_STATIC_ONLY:  # a coupled K: the quasi-static estimator only
+            check_fidelity(frem.source, fidelity if fidelity != "auto" else "quasi_static")
+            fidelity = "quasi_static"
         self.get_logger().info(frem.summary())
         live = build_live_model(
             frem.path,
-            fidelity=get("fidelity"),
+            fidelity=fidelity,
             mode=get("mode"),
             max_tracker_age=get("max_tracker_age"),
             frame_id=get("frame_id"),
         )
         self.estimator = live.estimator
-        for line in live.report_lines():
+        for line in [*live.report_lines(), *self.estimator.notes]:
             self.get_logger().info(line)
         self.health = EstimatorHealth()
         self._tracked: TrackedAngles | None = None
