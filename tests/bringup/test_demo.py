@@ -32,3 +32,13 @@ def report(tmp_path_factory):
 def test_the_sections_the_demo_prints_are_in_the_report(report, heading):
     body = demo._section(report, heading)
     assert body.startswith(("Truth", "|")) and "\n## " not in body
+
+
+def test_the_model_form_section_has_a_row_per_shipped_frem_source(report):
+    body = demo._section(report, MODEL_FORM_HEADING)
+    for label in (
+        "FREM (parabolic law)",
+        "FREM (fitted from the structure)",
+        "FREM (coupled, fitted from the structure)",
+    ):
+        assert f"**{label}**" in body or label in body

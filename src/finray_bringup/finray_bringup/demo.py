@@ -6,7 +6,9 @@
    structure``: the finray_design model of the real Fin Ray finger, not the FREM) when the
    bring-up offers it.
 2. ``finray-replay`` on that bag with every FREM source the scene offers (the scene's parabolic
-   law and, when the scene names one, the FREM fitted from the structure): reruns the model
+   law and, when the scene names them, the FREMs fitted from the structure: diagonal k, and the
+   coupled joint stiffness K, whose first-order pass is skipped with a note: quasi-static
+   only, docs/frem_coupled.md): reruns the model
    offline, compares each with the truth (the simulated load cell through the serial protocol
    and the driver's calibration, the tracker's angles from rendered pixels), writes
    ``OUT/report/report.md`` with plots, and prints the model-form table (paper Table VI
