@@ -125,6 +125,10 @@ class Estimator:
             )
         )
         kernels.warmup_single()  # compile (or load from numba's cache) outside the hot path
+        if self.coupled:
+            coupled_torque_sensitivity(
+                np.eye(2), np.zeros((1, 2)), np.ones(1, dtype=np.bool_), np.ones(2)
+            )
         warmup_fused()
         if self._one is not None:  # this scene's specialisation too
             nc = len(self.contacts)

@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from finray_model.frem.compiled import compiled
+
 from .config import EstimatorConfig
 from .errors import EstimatorError
+from .kernels import solve_small
 
 __all__ = ["check_coupled", "coupled_torque_sensitivity"]
 
@@ -44,35 +47,44 @@ def check_coupled(config: EstimatorConfig) -> str:
     return note
 
 
+@compiled
 def coupled_torque_sensitivity(
     tangent: np.ndarray, gradients: np.ndarray, active: np.ndarray, motor_vector: np.ndarray
 ) -> np.ndarray:
     """|d lam_c / d tau| for every contact (0 for open ones) of a coupled chain.
 
     Differentiating R = K theta - tau b - Q - G^T lam = 0 and the closed gaps g_c = 0 gives
-    [T, -G_a^T; G_a, 0] [dtheta; dlam] = [b; 0] (kernels.torque_sensitivity with b = e_1).
-    Joints whose tangent row and column and gradient column are empty (a free hinge with no
-    distal load) are left out; NaN when the system is singular.
+    [T, -G_a^T; G_a, 0] [dtheta; dlam] = [b; 0] (:func:`.kernels.torque_sensitivity` solves it
+    with b = e_1).  Joints whose tangent row and column and gradient column are empty (a free
+    hinge with no distal load) are left out; NaN when the system is singular.
     """
-    T = np.asarray(tangent, dtype=float)
-    G = np.asarray(gradients, dtype=float)
-    act = np.asarray(active, dtype=bool)
-    b = np.asarray(motor_vector, dtype=float)
-    Ga = G[act]
-    keep = np.any(T != 0.0, axis=0) | np.any(T != 0.0, axis=1) | np.any(Ga != 0.0, axis=0)
+    n = tangent.shape[0]
+    nc = gradients.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    for j in range(n):
+        for i in range(n):
+            if tangent[j, i] != 0.0 or tangent[i, j] != 0.0:
+                keep[j] = True
+        for c in range(nc):
+            if active[c] and gradients[c, j] != 0.0:
+                keep[j] = True
     idx = np.flatnonzero(keep)
-    m, na = idx.size, Ga.shape[0]
-    A = np.zeros((m + na, m + na))
-    A[:m, :m] = T[np.ix_(idx, idx)]
-    A[:m, m:] = -Ga[:, idx].T
-    A[m:, :m] = Ga[:, idx]
-    rhs = np.zeros(m + na)
-    rhs[:m] = b[idx]
-    out = np.zeros(G.shape[0])
-    try:
-        x = np.linalg.solve(A, rhs)
-    except np.linalg.LinAlgError:
+    cidx = np.flatnonzero(active)
+    m = idx.size
+    A = np.zeros((m + cidx.size, m + cidx.size))
+    rhs = np.zeros(m + cidx.size)
+    for a in range(m):
+        for bb in range(m):
+            A[a, bb] = tangent[idx[a], idx[bb]]
+        for k in range(cidx.size):
+            A[a, m + k] = -gradients[cidx[k], idx[a]]
+            A[m + k, a] = gradients[cidx[k], idx[a]]
+        rhs[a] = motor_vector[idx[a]]
+    out = np.zeros(nc)
+    x, ok = solve_small(A, rhs)
+    if not ok:
         out[:] = np.nan
         return out
-    out[np.flatnonzero(act)] = np.abs(x[m:])
+    for k in range(cidx.size):
+        out[cidx[k]] = abs(x[m + k])
     return out
