@@ -54,6 +54,21 @@ def _scenes(d):
     return d / "base.yaml", d / "stiff.yaml", d / "plain.yaml"
 
 
+def _wait_until_up(h, proc, log_path) -> None:
+    """Until the node subscribes to the DAQ and publishes estimates (or fails: its log)."""
+    up = h.spin_until(
+        lambda: (
+            proc.poll() is not None
+            or (
+                h.pub_daq.get_subscription_count() > 0
+                and h.node.count_publishers("/finray/model/estimate") > 0
+            )
+        ),
+        120.0,
+    )
+    assert up and proc.poll() is None, log_path.read_text()
+
+
 def test_fitted_source_estimates_with_the_fitted_chain_and_says_so(ros_env, tmp_path):
     base, stiff, _ = _scenes(tmp_path)
     log_path = tmp_path / "node.log"
@@ -68,17 +83,7 @@ def test_fitted_source_estimates_with_the_fitted_chain_and_says_so(ros_env, tmp_
                 stdout=log,
                 stderr=subprocess.STDOUT,
             )
-        up = h.spin_until(
-            lambda: (
-                proc.poll() is not None
-                or (
-                    h.pub_daq.get_subscription_count() > 0
-                    and h.node.count_publishers("/finray/model/estimate") > 0
-                )
-            ),
-            120.0,
-        )
-        assert up and proc.poll() is None, log_path.read_text()
+        _wait_until_up(h, proc, log_path)
         tau = 0.4944
         est, _js, _wr = h.exchange(h.daq(1, 5 * NS, tau))
         scene = load_scene(stiff)
@@ -141,17 +146,7 @@ def test_coupled_source_estimates_with_the_coupled_chain_and_says_so(ros_env, tm
                 stdout=log,
                 stderr=subprocess.STDOUT,
             )
-        up = h.spin_until(
-            lambda: (
-                proc.poll() is not None
-                or (
-                    h.pub_daq.get_subscription_count() > 0
-                    and h.node.count_publishers("/finray/model/estimate") > 0
-                )
-            ),
-            120.0,
-        )
-        assert up and proc.poll() is None, log_path.read_text()
+        _wait_until_up(h, proc, log_path)
         tau = 0.4944
         est, _js, _wr = h.exchange(h.daq(1, 5 * NS, tau))
         coupled = load_scene(SCENE_DIR / "load_cell_test_fitted_coupled.yaml")

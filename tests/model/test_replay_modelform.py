@@ -353,13 +353,20 @@ def test_the_shipped_fitted_frem_row_is_its_own_statics(tmp_path):
             bag, load_frem_source(scene, "fitted").scene, fused=False, frem_source="fitted"
         )
     (row,) = model_form(res).rows
-    fitted = load_scene("load_cell_test_fitted")
+    _assert_row_is_the_statics(row, "load_cell_test_fitted", truth)
+
+
+def _assert_row_is_the_statics(row: ModelFormRow, scene_name: str, truth) -> np.ndarray:
+    """The row's angles are the mean of the scene solved cold at the hold's frame torques (and
+    the free hub turns); returns those torques."""
+    fitted = load_scene(scene_name)
     problem = StaticProblem(fitted.chain, list(fitted.contacts), rtol=1e-12, atol=1e-14)
     tau_f, frames = _hold(truth.frame_t_ns, truth)
     solved = [problem.solve(t) for t in tau_f[frames]]
     assert all(r.success for r in solved)
     np.testing.assert_allclose(row.angles, np.mean([r.theta for r in solved], axis=0), atol=2e-5)
     assert row.angles[0] > 0.1  # the free hub turns: not the rest state
+    return tau_f[frames]
 
 
 def test_the_fitted_chain_leaves_the_rest_state_when_warm_started():
@@ -396,14 +403,8 @@ def test_the_shipped_coupled_frem_row_is_its_own_statics(tmp_path):
     assert any("coupled:quasi_static/fused: skipped" in w for w in res.warnings)
     (row,) = model_form(res).rows
     assert row.label == "FREM (coupled, fitted from the structure)"
-    coupled = load_scene("load_cell_test_fitted_coupled")
-    problem = StaticProblem(coupled.chain, list(coupled.contacts), rtol=1e-12, atol=1e-14)
-    tau_f, frames = _hold(truth.frame_t_ns, truth)
-    solved = [problem.solve(t) for t in tau_f[frames]]
-    assert all(r.success for r in solved)
-    np.testing.assert_allclose(row.angles, np.mean([r.theta for r in solved], axis=0), atol=2e-5)
-    assert row.angles[0] > 0.1  # the free hub turns: not the rest state
-    diagonal = load_scene("load_cell_test_fitted").solve(float(np.mean(tau_f[frames])))
+    hold = _assert_row_is_the_statics(row, "load_cell_test_fitted_coupled", truth)
+    diagonal = load_scene("load_cell_test_fitted").solve(float(np.mean(hold)))
     assert np.max(np.abs(row.angles - diagonal.theta)) > 0.05  # not the diagonal chain's answer
 
 
