@@ -117,16 +117,21 @@ def test_fitted_source_estimates_with_the_fitted_chain_and_says_so(ros_env, tmp_
 
 def test_fitted_source_without_a_fitted_file_exits_with_one_line(ros_env, tmp_path):
     _, _, plain = _scenes(tmp_path)
+    _assert_one_line_exit_2(
+        ros_env,
+        "names no fitted FREM (no 'fitted:' key)",
+        f"scene:={plain}",
+        "frem_source:=fitted",
+    )
+
+
+def _assert_one_line_exit_2(ros_env, message: str, *params: str) -> None:
+    """The node started with ``params`` exits with status 2 and ``message`` as its one line."""
     out = subprocess.run(
-        _node(f"scene:={plain}", "frem_source:=fitted"),
-        env=ros_env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
+        _node(*params), env=ros_env, capture_output=True, text=True, timeout=120, check=False
     )
     assert out.returncode == 2, out
-    assert "names no fitted FREM (no 'fitted:' key)" in out.stderr
+    assert message in out.stderr
     assert "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0, out.stderr
 
 
@@ -172,14 +177,10 @@ def test_coupled_source_estimates_with_the_coupled_chain_and_says_so(ros_env, tm
 
 
 def test_coupled_source_with_a_dynamic_fidelity_exits_with_one_line(ros_env):
-    out = subprocess.run(
-        _node("scene:=load_cell_test", "frem_source:=coupled", "fidelity:=first_order"),
-        env=ros_env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
+    _assert_one_line_exit_2(
+        ros_env,
+        "takes the quasi_static fidelity only, not first_order",
+        "scene:=load_cell_test",
+        "frem_source:=coupled",
+        "fidelity:=first_order",
     )
-    assert out.returncode == 2, out
-    assert "takes the quasi_static fidelity only, not first_order" in out.stderr
-    assert "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0, out.stderr
