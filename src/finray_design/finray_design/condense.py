@@ -496,9 +496,10 @@ def fitted_scenes(
         "normal": [0.0, -1.0],
     }
 
-    def scene(chain: dict[str, Any], kind: str) -> dict[str, Any]:
-        out = {k: v for k, v in base_scene.items() if k not in ("chain", "contacts", "fitted")}
-        out["name"] = f"{base_scene.get('name', 'load_cell_test')}_fitted"
+    def scene(chain: dict[str, Any], kind: str, suffix: str) -> dict[str, Any]:
+        dropped = ("chain", "contacts", "fitted", "fitted_coupled")
+        out = {k: v for k, v in base_scene.items() if k not in dropped}
+        out["name"] = f"{base_scene.get('name', 'load_cell_test')}{suffix}"
         out["description"] = (
             f"{base_scene.get('description', '')}; chain fitted from the structure ({kind})"
         )
@@ -515,12 +516,14 @@ def fitted_scenes(
             "damping": _rounded(damping),
         },
         "coupled K by linear condensation, free hub",
+        "_fitted_coupled",
     )
     k_diag = diag.copy()
     k_diag[0] = 0.0
     diagonal = scene(
         {"lengths": lengths, "stiffness": _rounded(k_diag), "damping": _rounded(damping)},
         "diagonal k, least squares on the plate, free hub",
+        "_fitted",
     )
     return FittedScenes(coupled, diagonal, cond, diag, tuple(states))
 

@@ -7,7 +7,7 @@
 # Coupled K: linear condensation of 8 load cases (unsymmetric part 12 %,
 # joint-angle misfit of the symmetric K 8.9 %), seen from the free hub.
 # Quasi-static solver only (frem.statics).
-name: load_cell_test_fitted
+name: load_cell_test_fitted_coupled
 description: Tables IV/VI load-cell test, contact on link 5, torque 0.4944 N m; chain
   fitted from the structure (coupled K by linear condensation, free hub)
 motor_torque: 0.4944
