@@ -24,7 +24,7 @@ from finray_model.frem.statics import STATUS_MESSAGES, EquilibriumResult, Static
 
 from . import kernels
 from .config import EstimatorConfig, StaticSolverConfig
-from .coupled import check_coupled, coupled_torque_sensitivity
+from .coupled import check_coupled
 from .dynamic import DynamicModel
 from .errors import EstimatorError
 from .fused import fuse, fuse_core, warmup_fused
@@ -126,7 +126,7 @@ class Estimator:
         )
         kernels.warmup_single()  # compile (or load from numba's cache) outside the hot path
         if self.coupled:
-            coupled_torque_sensitivity(
+            kernels.motor_torque_sensitivity(
                 np.eye(2), np.zeros((1, 2)), np.ones(1, dtype=np.bool_), np.ones(2)
             )
         warmup_fused()
@@ -310,7 +310,9 @@ class Estimator:
         )
         if self.coupled:  # dR/dtau = -b, not -e_1
             return (
-                coupled_torque_sensitivity(T, G, res.active, self.chain.motor_generalised_force)
+                kernels.motor_torque_sensitivity(
+                    T, G, res.active, self.chain.motor_generalised_force
+                )
                 * self.config.torque_sigma
             )
         return kernels.torque_sensitivity(T, G, res.active) * self.config.torque_sigma

@@ -19,6 +19,7 @@ from finray_model.frem.kernels import INFO_COLS, lu_solve, residual_and_tangent,
 from finray_model.frem.statics import StaticProblem
 
 __all__ = [
+    "motor_torque_sensitivity",
     "packed_tables",
     "sensorless_one",
     "solve_small",
@@ -53,13 +54,17 @@ def solve_small(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 @compiled
-def torque_sensitivity(T: np.ndarray, G: np.ndarray, active: np.ndarray) -> np.ndarray:
+def motor_torque_sensitivity(
+    T: np.ndarray, G: np.ndarray, active: np.ndarray, motor_vector: np.ndarray
+) -> np.ndarray:
     """|d lam_c / d tau| for every contact (0 for open ones) at a static equilibrium.
 
-    Differentiating R(theta, lam; tau) = 0 and g_c(theta) = 0 (closed contacts) with respect to
-    the motor torque (dR/dtau = -e_1) gives the bordered system [T, -G_a^T; G_a, 0] [dtheta;
-    dlam] = [e_1; 0].  Joints whose row and column are empty (zero-stiffness joints with no
-    distal load, held at rest by the solver) are left out.  NaN when the system is singular.
+    Differentiating R(theta, lam; tau) = K theta - tau b - Q - G^T lam = 0 and g_c(theta) = 0
+    (closed contacts) with respect to the motor torque gives the bordered system
+    [T, -G_a^T; G_a, 0] [dtheta; dlam] = [b; 0], b = ``motor_vector`` (e_1: the paper's motor on
+    joint 1; a coupled chain's b, docs/frem_coupled.md).  Joints whose row and column are empty
+    (zero-stiffness joints with no distal load, held at rest by the solver) are left out.  NaN
+    when the system is singular.
     """
     n = T.shape[0]
     nc = G.shape[0]
@@ -82,8 +87,7 @@ def torque_sensitivity(T: np.ndarray, G: np.ndarray, active: np.ndarray) -> np.n
         for k in range(cidx.size):
             A[a, idx.size + k] = -G[cidx[k], idx[a]]
             A[idx.size + k, a] = G[cidx[k], idx[a]]
-        if idx[a] == 0:
-            b[a] = 1.0
+        b[a] = motor_vector[idx[a]]
     out = np.zeros(nc)
     x, ok = solve_small(A, b)
     if not ok:
@@ -91,6 +95,15 @@ def torque_sensitivity(T: np.ndarray, G: np.ndarray, active: np.ndarray) -> np.n
         return out
     for k in range(cidx.size):
         out[cidx[k]] = abs(x[idx.size + k])
+    return out
+
+
+@compiled
+def torque_sensitivity(T: np.ndarray, G: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """:func:`motor_torque_sensitivity` with the motor on joint 1 (b = e_1)."""
+    e1 = np.zeros(T.shape[0])
+    e1[0] = 1.0
+    out: np.ndarray = motor_torque_sensitivity(T, G, active, e1)
     return out
 
 
